@@ -129,7 +129,17 @@ def run_localization(run: RunLog, config: BatchConfig) -> tuple[LocalizerConfig,
         log.warning("no floor prior and no known initial motion: the odometry's speed "
                     "scale is not observable and is not calibrated")
         cfg = replace(cfg, calibrate_speed_scale=False)
-    return cfg, noise
+    return matched_to_orb(cfg, config.orb), noise
+
+
+def matched_to_orb(cfg: LocalizerConfig, orb: OrbConfig) -> LocalizerConfig:
+    """``cfg`` with the back end's per-level pixel sigma growing by the ORB pyramid's own
+    scale factor (unless level weighting is off)."""
+    from dataclasses import replace
+
+    if cfg.backend.level_sigma_factor is None:
+        return cfg
+    return replace(cfg, backend=replace(cfg.backend, level_sigma_factor=orb.scale_factor))
 
 
 def odometry_noise(run: RunLog, gait: GaitMap | None, config: BatchConfig,

@@ -239,7 +239,7 @@ class _Online:
     def __init__(self, link: RobotLink, camera: FrameSource, setup: NavSetup, out: Path,
                  config: NavigateConfig, truth: TruthRecorder | None, bridge: Any,
                  stop: StopFlag, on_cycle: Callable[[int, int], None] | None):
-        from sgnav.batch import BatchConfig, odometry_noise
+        from sgnav.batch import BatchConfig, matched_to_orb, odometry_noise
         from sgnav.frontend.features import OrbExtractor
         from sgnav.io.runlog import RunLog
         from sgnav.localization.localizer import Localizer
@@ -260,7 +260,8 @@ class _Online:
         # The same noise `sgnav batch` derives for this log (gait commands, no odometry).
         empty = RunLog(out, meta, [])
         self.localizer = Localizer(setup.camera, setup.T_body_cam,
-                                   odometry_noise(empty, gait, batch_cfg), batch_cfg.localizer)
+                                   odometry_noise(empty, gait, batch_cfg),
+                                   matched_to_orb(batch_cfg.localizer, batch_cfg.orb))
         self.extractor = OrbExtractor(setup.camera, batch_cfg.orb)
         from dataclasses import replace
 

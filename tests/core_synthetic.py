@@ -34,7 +34,11 @@ class SyntheticRun:
     strength: np.ndarray
 
     def features(self, i: int, rng: np.random.Generator, n: int = 1000,
-                 pixel_sigma: float = 0.7, flip_prob: float = 0.03) -> Features:
+                 pixel_sigma: float = 0.7, flip_prob: float = 0.03,
+                 level_factor: float | None = None, levels: int = 8) -> Features:
+        """``level_factor``: each point is found at a fixed pyramid level (0 to
+        levels - 1) and located to ``pixel_sigma * level_factor**level`` pixels, as an
+        ORB keypoint; None: every point at level 0 with ``pixel_sigma``."""
         T_cw = np.linalg.inv(self.T_world_body[i] @ T_BODY_CAM)
         pc = self.points @ T_cw[:3, :3].T + T_cw[:3, 3]
         ok = pc[:, 2] > 0.03
@@ -42,11 +46,16 @@ class SyntheticRun:
         ok &= (uv[:, 0] > 0) & (uv[:, 0] < 640) & (uv[:, 1] > 0) & (uv[:, 1] < 480)
         idx = np.nonzero(ok)[0]
         idx = idx[np.argsort(-self.strength[idx])][:n]
-        uvn = uv[idx] + rng.normal(0.0, pixel_sigma, (idx.size, 2))
+        octave = np.zeros(idx.size, np.int32)
+        sigma = np.full(idx.size, pixel_sigma)
+        if level_factor is not None:
+            octave = (self.descriptors[idx, 0] % levels).astype(np.int32)
+            sigma = pixel_sigma * level_factor ** octave
+        uvn = uv[idx] + rng.normal(0.0, 1.0, (idx.size, 2)) * sigma[:, None]
         d = self.descriptors[idx].copy()
         flips = (rng.random(d.shape) < flip_prob) * rng.integers(1, 256, d.shape)
         d ^= flips.astype(np.uint8)
-        return Features(uvn, uvn.copy(), d, np.zeros(idx.size, np.int32), np.ones(idx.size))
+        return Features(uvn, uvn.copy(), d, octave, np.ones(idx.size))
 
 
 def make_run(n_frames: int, seed: int = 0, speed_scale: float = 1.05,

@@ -226,3 +226,50 @@ def test_ordering_keeps_recent_poses_and_calibration_at_the_top():
     assert groups.size() == len(expected)
     for key, group in expected.items():
         assert groups.at(key) == group
+
+
+def test_coarse_pyramid_levels_weigh_less():
+    """Keypoints from coarse pyramid levels are located less precisely; weighting each
+    observation by its level (``level_sigma_factor``) beats one sigma for all."""
+    from dataclasses import replace
+
+    from sgnav.backend.smoother import BackendConfig
+    from sgnav.localization.localizer import LocalizerConfig
+
+    run = make_run(24, seed=2)
+    truth = Trajectory(np.arange(len(run.inputs), dtype=float),
+                       np.array([T @ T_BODY_CAM for T in run.T_world_body]))
+    rmse = {}
+    for factor in (1.2, None):
+        rng = np.random.default_rng(102)
+        cfg = replace(LocalizerConfig(), backend=BackendConfig(level_sigma_factor=factor))
+        loc = Localizer(CAMERA, T_BODY_CAM, NOISE, cfg)
+        for i, inp in enumerate(run.inputs):
+            loc.process(inp, run.features(i, rng, pixel_sigma=0.4, level_factor=1.5))
+        ts, T_wc = loc.trajectory_cam()
+        rmse[factor] = ate(Trajectory(truth.timestamps, T_wc), truth, Alignment.SE3).rmse_m
+    assert rmse[1.2] < 0.75 * rmse[None], rmse
+
+
+def test_outlier_limit_grows_with_the_pyramid_level():
+    """A 5-8.6 px reprojection error is an outlier for a level-0 keypoint (limit 5 px)
+    but not for a level-3 one (5 * 1.2**3 = 8.6 px)."""
+    from sgnav.frontend.triangulation import project
+
+    sm = Smoother(CAMERA.K, T_BODY_CAM)
+    poses = [np.eye(4), planar_pose(0.05, 0.0, 0.0), planar_pose(0.1, 0.0, 0.0)]
+    for kf, T in enumerate(poses):
+        sm.add_keyframe(kf, T, prior=True)
+    p = np.array([0.6, 0.05, 0.0])
+    for lm, level in enumerate((0, 3)):
+        obs = []
+        for kf, T in enumerate(poses):
+            uv, _ = project(CAMERA.K, np.linalg.inv(T @ T_BODY_CAM), p[None])
+            obs.append((kf, uv[0] + (np.array([8.0, 0.0]) if kf == 1 else 0.0), level))
+        sm.add_landmark(lm, p, obs)
+    sm.update()
+    fids = [i for i, f in enumerate(sm._factors) if f.kind == "proj" and f.kf == 1]
+    errs = sm.reprojection_errors(fids)
+    # the poses are held by priors; the landmark keeps most of the error on keyframe 1
+    assert np.all((errs > 5.0) & (errs < 8.6)), errs
+    assert sm._outliers(fids).tolist() == [True, False]

@@ -37,7 +37,7 @@ def kitti_res_run(tmp_path_factory) -> Path:
     from sgnav.sim.scenario import load_scenario
 
     root = tmp_path_factory.mktemp("kitti_res")
-    run_scripted(load_scenario("paper"), root / "sim", seed=1, cycles=20,
+    run_scripted(load_scenario("paper"), root / "sim", seed=1, cycles=60,
                  camera=CameraModel(1226, 370, KITTI_K, np.zeros(5)),
                  T_head_cam=make_se3(R_BODY_CAMFORWARD, np.array([0.02, 0.0, 0.045])),
                  truth=TruthModel(**STEADY_HEAD))
@@ -70,10 +70,11 @@ def test_kitti_size_road_run_beats_dead_reckoning_and_essential_vo(kitti_res_run
                      ("essential_vo", bench.essential_vo)):
         t, T = fn(run)
         base[name] = accuracy_report(Trajectory(t, T), truth)
-    # Measured over 1 m (20 frames): batch 8.3 mm (Sim(3) 1.0 mm), dead reckoning 11.2 mm
-    # (3.5), E-VO 10.6 mm (5.3). The metric gain is small this early: the map's scale
-    # still carries most of the odometry's 4 % bias (scale 0.973); over 60 frames it was
-    # 9.2 mm against 39 and 33 mm (see the report). The shape is far better already.
+    # Measured over 3 m (60 frames, 2026-12-15): batch 13.1 mm (Sim(3) 2.7 mm), dead
+    # reckoning 39.4 mm (18.8), E-VO 24.5 mm (15.2). Shorter runs are no test of the metric
+    # gain: over 20 frames the map's scale still carries most of the odometry's 4 % bias
+    # (batch 10.3 mm against 11.2 and 10.3); before the per-level pixel sigmas, 30 and
+    # 40 frames collapsed the map's scale (ATE 0.43 and 0.54 m).
     for name, b in base.items():
         assert r["ate_rmse_m"] < 0.9 * b["ate_rmse_m"], (name, r, b)
         assert r["ate_rmse_sim3_m"] < 0.5 * b["ate_rmse_sim3_m"], (name, r, b)

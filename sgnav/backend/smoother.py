@@ -36,8 +36,13 @@ class BackendConfig:
     """Back-end settings. Pixels are undistorted pixels of the front end."""
 
     pixel_sigma_px: float = 1.0
+    # A keypoint found at pyramid level o is located to pixel_sigma_px * f**o (ORB's
+    # scale factor f): coarser levels carry less information, as in ORB-SLAM.
+    # None: every observation gets pixel_sigma_px.
+    level_sigma_factor: float | None = 1.2
     huber_k: float = 1.345
-    outlier_px: float = 5.0  # reprojection error above which a factor is removed
+    # reprojection error above which a factor is removed (level 0; scaled as the sigma)
+    outlier_px: float = 5.0
     min_depth_m: float = 0.01
     max_depth_m: float = 50.0
     relinearize_threshold: float = 0.01  # m and rad (0.1 is far too coarse at 5 cm a cycle)
@@ -63,6 +68,7 @@ class _Factor:
     lm: int = -1
     kf: int = -1
     uv: FloatArray | None = None
+    level: int = 0  # pyramid level of a projection factor's keypoint
     isam_index: int = -1
     active: bool = True
 
@@ -97,10 +103,7 @@ class Smoother:
         self.T_body_cam = np.asarray(T_body_cam, dtype=float)
         self.T_cam_body = np.linalg.inv(self.T_body_cam)
         c = self.config
-        self._pixel_noise = gtsam.noiseModel.Robust.Create(
-            gtsam.noiseModel.mEstimator.Huber.Create(c.huber_k),
-            gtsam.noiseModel.Isotropic.Sigma(2, c.pixel_sigma_px),
-        )
+        self._pixel_noise: dict[int, gtsam.noiseModel.Base] = {}
         self._prior_noise = gtsam.noiseModel.Diagonal.Sigmas(
             np.array([c.prior_sigma_rot_rad] * 3 + [c.prior_sigma_trans_m] * 3)
         )
@@ -266,20 +269,36 @@ class Smoother:
         self._add(_Factor("floor", factor, (X(kf), L(lm)), lm=lm))
 
     def add_landmark(self, lm: int, p_world: FloatArray,
-                     observations: list[tuple[int, FloatArray]]) -> None:
-        """A landmark with its first (two or more) observations (kf, undistorted uv (2,))."""
+                     observations: list[tuple[int, FloatArray]] | list[
+                         tuple[int, FloatArray, int]]) -> None:
+        """A landmark with its first (two or more) observations (kf, undistorted uv (2,)
+        [, pyramid level])."""
         if len(observations) < 2:
             raise LocalizationError("a landmark enters the graph with two observations")
         self._pending.values.insert(L(lm), np.asarray(p_world, dtype=float))
         self.landmarks.add(lm)
-        for kf, uv in observations:
-            self.add_observation(lm, kf, uv)
+        for obs in observations:
+            self.add_observation(lm, *obs)
 
-    def add_observation(self, lm: int, kf: int, uv: FloatArray) -> None:
+    def pixel_noise(self, level: int = 0) -> gtsam.noiseModel.Base:
+        """Robust pixel noise of a keypoint from pyramid level ``level``."""
+        c = self.config
+        level = int(level) if c.level_sigma_factor is not None else 0
+        if level not in self._pixel_noise:
+            sigma = c.pixel_sigma_px * (c.level_sigma_factor or 1.0) ** level
+            self._pixel_noise[level] = gtsam.noiseModel.Robust.Create(
+                gtsam.noiseModel.mEstimator.Huber.Create(c.huber_k),
+                gtsam.noiseModel.Isotropic.Sigma(2, sigma))
+        return self._pixel_noise[level]
+
+    def add_observation(self, lm: int, kf: int, uv: FloatArray, level: int = 0) -> None:
+        """Landmark ``lm`` seen at undistorted ``uv`` (2,) in keyframe ``kf``, by a
+        keypoint of pyramid level ``level``."""
         uv = np.asarray(uv, dtype=float).reshape(2)
         factor = gtsam.GenericProjectionFactorCal3_S2(
-            uv, self._pixel_noise, X(kf), L(lm), self.calibration, self.body_P_cam)
-        self._add(_Factor("proj", factor, (X(kf), L(lm)), lm=lm, kf=kf, uv=uv))
+            uv, self.pixel_noise(level), X(kf), L(lm), self.calibration, self.body_P_cam)
+        self._add(_Factor("proj", factor, (X(kf), L(lm)), lm=lm, kf=kf, uv=uv,
+                          level=int(level)))
 
     # -- solving -------------------------------------------------------------------------
     def update(self) -> UpdateStats:
@@ -448,9 +467,8 @@ class Smoother:
             return 0, 0
         bad_lms: dict[int, int] = {}
         removed = 0
-        errs = self.reprojection_errors(fids)
-        for fid, err in zip(fids, errs, strict=True):
-            if err > self.config.outlier_px:
+        for fid, bad in zip(fids, self._outliers(fids), strict=True):
+            if bad:
                 f = self._factors[fid]
                 f.active = False
                 if f.isam_index >= 0:
@@ -465,6 +483,14 @@ class Smoother:
                 self._retire(lm)
                 retired += 1
         return removed, retired
+
+    def _outliers(self, fids: list[int]) -> NDArray[np.bool_]:
+        """Projection factors whose error exceeds ``outlier_px`` times their level's
+        sigma ratio (a keypoint from a coarse level may be off by more pixels)."""
+        c = self.config
+        levels = np.array([self._factors[fid].level for fid in fids], dtype=float)
+        limit = c.outlier_px * (c.level_sigma_factor or 1.0) ** levels
+        return self.reprojection_errors(fids) > limit
 
     def reprojection_errors(self, fids: list[int]) -> FloatArray:
         """Pixel error of each projection factor at the current estimate (inf: behind)."""
@@ -514,10 +540,10 @@ class Smoother:
             if rnd + 1 == rounds:
                 break
             fids = [i for i, f in enumerate(self._factors) if f.kind == "proj" and f.active]
-            errs = self.reprojection_errors(fids)
+            bad = self._outliers(fids)
             touched: set[int] = set()
-            for fid, err in zip(fids, errs, strict=True):
-                if err > self.config.outlier_px:
+            for fid, is_bad in zip(fids, bad, strict=True):
+                if is_bad:
                     self._factors[fid].active = False
                     touched.add(self._factors[fid].lm)
             for lm in touched:
@@ -526,7 +552,7 @@ class Smoother:
                 if good < 2:
                     self._retire(lm, queue=False)
             self._pending = _Pending()  # the retire priors live in _factors already
-            dropped = int(np.sum(errs > self.config.outlier_px))
+            dropped = int(np.sum(bad))
             log.info("batch round %d: %d factors dropped", rnd + 1, dropped)
 
     # -- queries -------------------------------------------------------------------------

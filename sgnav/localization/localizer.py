@@ -510,7 +510,7 @@ class Localizer:
         for kp, lm in zip(inlier_kp, inlier_lm, strict=True):
             rec.lm_of_kp[kp] = lm
             self._lms[int(lm)].last_kf = kf
-            self.smoother.add_observation(int(lm), kf, feats.uv_ideal[kp])
+            self.smoother.add_observation(int(lm), kf, feats.uv_ideal[kp], feats.octave[kp])
         # new landmarks against the previous keyframes
         for other in reversed(self._kf_order[-1 - cfg.triangulate_with:-1]):
             o = self._kfs[other]
@@ -612,8 +612,9 @@ class Localizer:
             self._lms[lm] = _Landmark(b.features.descriptors[y].copy(), b.kf)
             a.lm_of_kp[x] = lm
             b.lm_of_kp[y] = lm
-            self.smoother.add_landmark(lm, p, [(a.kf, a.features.uv_ideal[x]),
-                                               (b.kf, b.features.uv_ideal[y])])
+            self.smoother.add_landmark(
+                lm, p, [(a.kf, a.features.uv_ideal[x], a.features.octave[x]),
+                        (b.kf, b.features.uv_ideal[y], b.features.octave[y])])
             if cfg.floor_prior:
                 self._floor_prior(lm, p, b.kf, T_b)
             n += 1
@@ -658,7 +659,8 @@ class Localizer:
             lm = ids[idx[qi]]
             kp = kp_idx[ki]
             rec.lm_of_kp[kp] = lm
-            self.smoother.add_observation(lm, kf, rec.features.uv_ideal[kp])
+            self.smoother.add_observation(lm, kf, rec.features.uv_ideal[kp],
+                                          rec.features.octave[kp])
         return int(q.size)
 
 
