@@ -205,6 +205,36 @@ def test_partial_estimate_refresh_matches_full_solution():
         np.testing.assert_allclose(T, full.atPose3(X(kf)).matrix(), atol=1e-12)
 
 
+def test_recent_map_points_are_current_without_a_full_refresh():
+    """The local map's points (what the planner's map cue reads) hold iSAM2's current
+    solution, without forcing the whole estimate to be recomputed."""
+    from dataclasses import replace
+
+    from gtsam.symbol_shorthand import L
+
+    from sgnav.backend.smoother import BackendConfig
+    from sgnav.localization.localizer import LocalizerConfig
+
+    run = make_run(16, seed=3)
+    rng = np.random.default_rng(7)
+    backend = BackendConfig(full_estimate_every=1000)
+    loc = Localizer(CAMERA, T_BODY_CAM, NOISE, replace(LocalizerConfig(), backend=backend))
+    for i, inp in enumerate(run.inputs):
+        loc.process(inp, run.features(i, rng))
+    sm = loc.smoother
+    ids, P, n_obs = loc.recent_map_points()
+    assert sm._estimate_stale  # no full refresh was forced
+    assert ids.size > 50 and P.shape == (ids.size, 3)
+    assert set(ids.tolist()) < sm.landmarks  # older keyframes' points are left out
+    full = sm._isam.calculateEstimate()
+    for lm, p in zip(ids, P, strict=True):
+        np.testing.assert_allclose(p, full.atPoint3(L(int(lm))), atol=1e-9)  # metres
+    active = {lm: sum(1 for f in sm._factors if f.kind == "proj" and f.active and f.lm == lm)
+              for lm in ids.tolist()}
+    assert n_obs.tolist() == [active[lm] for lm in ids.tolist()]
+    assert n_obs.min() >= 2
+
+
 def test_ordering_keeps_recent_poses_and_calibration_at_the_top():
     """The elimination-order groups of an update: new poses last (2), the recent
     keyframes' poses and the current odometry calibration variables before them (1)."""

@@ -552,6 +552,13 @@ class Smoother:
     def landmark_positions(self, ids: list[int]) -> FloatArray:
         return np.array([self._estimate.atPoint3(L(i)) for i in ids]).reshape(-1, 3)
 
+    def observation_counts(self, ids: list[int]) -> NDArray[np.int64]:
+        """(N,) how many keyframes observe each landmark (its active projection
+        factors)."""
+        return np.array([sum(1 for fid in self._lm_factors.get(i, [])
+                             if self._factors[fid].kind == "proj" and self._factors[fid].active)
+                         for i in ids], dtype=np.int64)
+
     def has_landmark(self, lm: int) -> bool:
         return lm in self.landmarks and self._estimate.exists(L(lm))
 

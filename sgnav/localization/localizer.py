@@ -206,6 +206,15 @@ class Localizer:
         ids = sorted(self.smoother.landmarks)
         return np.array(ids, dtype=np.int64), self.smoother.landmark_positions(ids)
 
+    def recent_map_points(self) -> tuple[NDArray[np.int64], FloatArray, NDArray[np.int64]]:
+        """The local map: (ids (N,), positions (N,3) in the world frame (m), observation
+        counts (N,)) of the landmarks the last ``local_map_keyframes`` keyframes observe
+        (not culled). Cheap, unlike ``map_points``: it forces no full estimate refresh;
+        these landmarks are within the window the back end refreshes after every update."""
+        ids = sorted(self._local_map())
+        return (np.array(ids, dtype=np.int64), self.smoother.landmark_positions(ids),
+                self.smoother.observation_counts(ids))
+
     @property
     def keyframe_count(self) -> int:
         return len(self._kf_order)
