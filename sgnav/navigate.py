@@ -45,6 +45,7 @@ from sgnav.camera import CameraModel
 from sgnav.errors import RobotLinkError
 from sgnav.geometry import planar_pose, se3_inverse
 from sgnav.io.runlog import FRAMES_DIR, Event, RunLogWriter, RunMeta, load_image_file
+from sgnav.plan.map_obstacles import MapObstacleConfig
 from sgnav.plan.planner import PlannerConfig
 from sgnav.robot.camera import Frame, FrameSource
 from sgnav.robot.gait_map import GaitMap
@@ -111,6 +112,10 @@ class NavigateConfig:
     it on, 11 of 13 field seeds reached the goal, as with it off).
     min_obstacle_blocks: see ``suppress_narrow_obstacles`` (0 or 1: off; 2 let the
     paper run pass the fiducials but then hit a wall).
+    map_obstacles: the geometric cue fused into the mask after the boundary rule (see
+    ``sgnav.plan.map_obstacles``): the estimator's local-map points more than
+    ``min_height_m`` (5 cm) above the floor and within ``max_range_m`` (1 m) block the
+    image's block columns above their feet. On by default.
     kappa_limit_per_m: the planner's and controller's curvature limit (within the
     gait's): the estimator fails on a cycle at the gait's full 4 1/m (11.5 deg per
     cycle; reported). cycle_wall_s: wall-clock wait (s) for a cycle's end beyond its
@@ -131,6 +136,7 @@ class NavigateConfig:
     time_scale: float = 0.0
     cycle_wall_s: float = 2.0
     init: InitManoeuvre = field(default_factory=InitManoeuvre)
+    map_obstacles: MapObstacleConfig = field(default_factory=MapObstacleConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
 
@@ -283,6 +289,8 @@ class _Online:
         self.t = 0.0
         self.halt_acked: bool | None = None
         self.plan_ms: list[float] = []
+        self.map_obstacle_points: list[int] = []  # per planned frame
+        self.map_obstacle_pixels: list[int] = []  # free pixels the cue took away
         self.frame_ms: list[float] = []
 
     # -- records ----------------------------------------------------------------------
@@ -428,7 +436,8 @@ class _Online:
 
     def traversable(self, image: NDArray[np.uint8]) -> NDArray[np.bool_]:
         """The image's traversable mask: the planner's classifier and boundary rule, with
-        narrow near-field non-ground runs dropped (``suppress_narrow_obstacles``)."""
+        narrow near-field non-ground runs dropped (``suppress_narrow_obstacles``), then
+        the map's obstacle points marked (``map_obstacles``)."""
         from sgnav.plan.segmentation import blocks_to_mask, boundary_rule
 
         clf = self.planner.classifier
@@ -439,7 +448,28 @@ class _Online:
             ground = suppress_narrow_obstacles(ground, self.config.min_obstacle_blocks,
                                                ground.shape[0] // 2)
         h, w = image.shape[:2]
-        return blocks_to_mask(boundary_rule(ground), h, w, block_px)
+        mask = blocks_to_mask(boundary_rule(ground), h, w, block_px)
+        if self.config.map_obstacles.enabled:
+            mask = self.mark_map_obstacles(mask, block_px)
+        return mask
+
+    def mark_map_obstacles(self, mask: NDArray[np.bool_], block_px: int) -> NDArray[np.bool_]:
+        """``mask`` with the local map's obstacle points marked, seen from the current
+        estimated camera pose (the estimate's world is the body at frame 0 on the floor;
+        ``T_world_start`` is planar, so heights are the same in both)."""
+        from sgnav.plan.map_obstacles import mark_map_obstacles, obstacle_points
+
+        cfg = self.config.map_obstacles
+        _ids, P_est, n_obs = self.localizer.recent_map_points()
+        T0 = np.asarray(self.setup.T_world_start, dtype=float)
+        P = P_est @ T0[:3, :3].T + T0[:3, 3]
+        T_wc = self.T_world_body_est() @ self.setup.T_body_cam
+        sel = obstacle_points(P, n_obs, T_wc, cfg)
+        out = mark_map_obstacles(mask, self.setup.camera, T_wc, P[sel], block_px,
+                                 cfg.min_depth_m)
+        self.map_obstacle_points.append(int(sel.sum()))
+        self.map_obstacle_pixels.append(int(np.sum(mask & ~out)))
+        return out
 
     def free_ahead_m(self, step: Any) -> float:
         """Length (m) of the followed path from the robot's nearest waypoint on: the
@@ -523,6 +553,12 @@ class _Online:
             "runtime_s": runtime_s,
             "frame_ms": _percentiles(self.frame_ms),
             "plan_ms": _percentiles(self.plan_ms),
+            "map_obstacles": {
+                "enabled": self.config.map_obstacles.enabled,
+                "points_median": float(np.median(self.map_obstacle_points))
+                if self.map_obstacle_points else 0.0,
+                "frames_marked": int(sum(1 for n in self.map_obstacle_pixels if n > 0)),
+            },
             "halt_acknowledged": self.halt_acked,
             "link": {"retries": self.link.retries, "bad_frames_received": self.link.bad_frames,
                      "robot_bad_frames": (self.link.status.bad_frames

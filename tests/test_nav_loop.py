@@ -40,6 +40,8 @@ def test_paper_reaches_the_exit_without_collision(paper_run):
     assert rep["final_pose_error_m"] <= 0.02 * rep["path_length_m"]
     assert rep["frames_lost"] == 0
     assert rep["replans"] >= rep["gait_cycles"] / 4  # every 4 cycles at least
+    # The map's obstacle points are fused in (default on) and change some masks.
+    assert rep["map_obstacles"]["enabled"] and rep["map_obstacles"]["frames_marked"] > 0
     assert wall_s < 300
     saved = json.loads((out / "report.json").read_text())
     assert saved["reached_goal"] is True and saved["cycles"] == rep["cycles"]

@@ -43,6 +43,9 @@ def register(subparsers: argparse._SubParsersAction, parents: list[argparse.Argu
                         "send the N-link joint-angle frames")
     p.add_argument("--max-cycles", type=int, default=150, metavar="N",
                    help="gait cycles at most (default 150)")
+    p.add_argument("--map-obstacles", choices=("on", "off"), default="on",
+                   help="mark the map's points above the floor as obstacles in the "
+                        "segmentation mask (default on; off: the ground model alone)")
     add_rerun_args(p)
     p.set_defaults(func=run)
 
@@ -56,11 +59,13 @@ def run(args: argparse.Namespace) -> int:
     from sgnav.cli.rerun_args import bridge_from_args
     from sgnav.errors import ConfigError
     from sgnav.navigate import CommandMode, NavigateConfig, StopReason
+    from sgnav.plan.map_obstacles import MapObstacleConfig
 
     if args.max_cycles < 1:
         raise ConfigError(f"--max-cycles must be at least 1, got {args.max_cycles}")
     if args.port is not None and not args.camera:
         raise ConfigError("--port needs --camera SRC")
+    map_obstacles = MapObstacleConfig(enabled=args.map_obstacles == "on")
     bridge = bridge_from_args(args)
     show = not args.quiet and sys.stderr.isatty()
     bar = None
@@ -81,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
             from sgnav.navigate_sim import navigate_sim
 
             config = NavigateConfig(max_cycles=args.max_cycles,
-                                    command_mode=CommandMode(args.command))
+                                    command_mode=CommandMode(args.command),
+                                    map_obstacles=map_obstacles)
             result = navigate_sim(args.sim, args.out, seed=args.seed, config=config,
                                   camera_noise=args.camera_noise, goal_x_m=args.goal_x,
                                   bridge=bridge, on_cycle=on_cycle)
@@ -89,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
             from sgnav.navigate_sim import navigate_robot
 
             config = replace(NavigateConfig(time_scale=1.0), max_cycles=args.max_cycles,
-                             command_mode=CommandMode(args.command))
+                             command_mode=CommandMode(args.command),
+                             map_obstacles=map_obstacles)
             result = navigate_robot(args.port, args.camera, args.out, calibration=args.calib,
                                     gait_file=args.gait, goal_x_m=args.goal_x, config=config,
                                     bridge=bridge, on_cycle=on_cycle)
