@@ -116,6 +116,14 @@ class NavigateConfig:
     ``sgnav.plan.map_obstacles``): the estimator's local-map points more than
     ``min_height_m`` (5 cm) above the floor and within ``max_range_m`` (1 m) block the
     image's block columns above their feet. On by default.
+    stop_when_map_blocked: when the followed path, checked against the map cue alone
+    (the estimator's points above the floor, not the classifier), is blocked within one
+    cycle's travel, the robot stands still and looks again as with
+    ``stop_when_blocked`` (then the run ends ``blocked``): the robot cannot turn in
+    place, and a pocket it has driven into is better stopped in than driven through.
+    The whole chosen candidate is checked, not only its part the mask saw free, so
+    the classifier's floor marks (no height, no map points) never stop it. Needs
+    ``map_obstacles``. On by default.
     kappa_limit_per_m: the planner's and controller's curvature limit (within the
     gait's): the estimator fails on a cycle at the gait's full 4 1/m (11.5 deg per
     cycle; reported). cycle_wall_s: wall-clock wait (s) for a cycle's end beyond its
@@ -129,6 +137,7 @@ class NavigateConfig:
     max_blind_cycles: int = 0
     max_blocked_holds: int = 2
     stop_when_blocked: bool = False
+    stop_when_map_blocked: bool = True
     min_obstacle_blocks: int = 1
     command_mode: CommandMode = CommandMode.GAIT
     shape_frames_per_cycle: int = 24
@@ -292,6 +301,7 @@ class _Online:
         self.plan_ms: list[float] = []
         self.map_obstacle_points: list[int] = []  # per planned frame
         self.map_obstacle_pixels: list[int] = []  # free pixels the cue took away
+        self.map_cue: NDArray[np.bool_] | None = None  # the last frame's cue alone
         self.frame_ms: list[float] = []
 
     # -- records ----------------------------------------------------------------------
@@ -418,8 +428,10 @@ class _Online:
         if self.bridge is not None:
             self.bridge.log_traversable(step.traversable)
         self.append("control", self.t, **step.control_record(self.cycle))
-        if self.config.stop_when_blocked and (
-                self.free_ahead_m(step) < self.setup.gait.speed_mps * self.setup.gait.cycle_s):
+        one_cycle_m = self.setup.gait.speed_mps * self.setup.gait.cycle_s
+        if (self.config.stop_when_blocked and self.free_ahead_m(step) < one_cycle_m) or (
+                self.config.stop_when_map_blocked and self.map_cue is not None
+                and self.free_ahead_m(step, self.map_cue) < one_cycle_m):
             self.blocked_streak += 1
             return
         self.blocked_streak = 0
@@ -461,25 +473,45 @@ class _Online:
         from sgnav.plan.map_obstacles import mark_map_obstacles, obstacle_points
 
         cfg = self.config.map_obstacles
-        _ids, P_est, n_obs = self.localizer.recent_map_points()
+        ids, P_est, n_obs = self.localizer.recent_map_points()
         T0 = np.asarray(self.setup.T_world_start, dtype=float)
         P = P_est @ T0[:3, :3].T + T0[:3, 3]
         T_wc = self.T_world_body_est() @ self.setup.T_body_cam
         sel = obstacle_points(P, n_obs, T_wc, cfg)
-        out = mark_map_obstacles(mask, self.setup.camera, T_wc, P[sel], block_px,
-                                 cfg.min_depth_m)
+        if cfg.min_parallax_rad > 0 and np.any(sel):
+            cand = np.nonzero(sel)[0]
+            parallax = self.localizer.smoother.parallax_rad([int(ids[i]) for i in cand])
+            sel[cand[parallax < cfg.min_parallax_rad]] = False
+        # The cue alone (it only clears pixels: marking ``mask`` is ``mask & cue``).
+        self.map_cue = mark_map_obstacles(np.ones_like(mask, dtype=bool), self.setup.camera,
+                                          T_wc, P[sel], block_px, cfg.min_depth_m)
+        out = mask & self.map_cue
         self.map_obstacle_points.append(int(sel.sum()))
         self.map_obstacle_pixels.append(int(np.sum(mask & ~out)))
         return out
 
-    def free_ahead_m(self, step: Any) -> float:
+    def free_ahead_m(self, step: Any, mask: NDArray[np.bool_] | None = None) -> float:
         """Length (m) of the followed path from the robot's nearest waypoint on: the
-        part of the chosen candidate that was seen free."""
+        part of the chosen candidate that was seen free; with ``mask``, the whole chosen
+        candidate up to its first pose that ``mask`` alone blocks (checked from the
+        current estimated pose)."""
+        from sgnav.plan.controller import planar_from_T, relative_pose
+        from sgnav.plan.footprint import PoseStatus
+
         plan = self.planner.plan
         if plan is None:
             return 0.0
-        w = plan.path.waypoints[step.control.nearest_index:, :2]
-        return float(np.sum(np.hypot(*np.diff(w, axis=0).T))) if len(w) > 1 else 0.0
+        near = step.control.nearest_index
+        if mask is None:
+            w = plan.path.waypoints[near:]
+        else:
+            w = plan.candidates_world[plan.selection.chosen][near:]
+            rel = relative_pose(planar_from_T(self.T_world_body_est()), w)
+            blocked = np.nonzero(self.planner.checker.check(rel, mask) == PoseStatus.BLOCKED)[0]
+            if blocked.size:
+                w = w[: blocked[0]]
+        xy = w[:, :2]
+        return float(np.sum(np.hypot(*np.diff(xy, axis=0).T))) if len(xy) > 1 else 0.0
 
     def send_shape(self, cycle: int, kappa: float) -> None:
         """The cycle's joint-angle frames (the gait model's), in chunks the robot takes."""

@@ -303,3 +303,23 @@ def test_outlier_limit_grows_with_the_pyramid_level():
     # the poses are held by priors; the landmark keeps most of the error on keyframe 1
     assert np.all((errs > 5.0) & (errs < 8.6)), errs
     assert sm._outliers(fids).tolist() == [True, False]
+
+
+def test_parallax_is_the_angle_the_observing_cameras_subtend():
+    """A point 1 m ahead seen from cameras 0.1 m apart sideways subtends 2 atan(0.05);
+    a point seen once has none."""
+    sm = Smoother(CAMERA.K, T_BODY_CAM)
+    poses = [planar_pose(0.0, 0.05, 0.0), planar_pose(0.0, -0.05, 0.0)]
+    for kf, T in enumerate(poses):
+        sm.add_keyframe(kf, T, prior=True)
+    cam0 = (poses[0] @ T_BODY_CAM)[:3, 3]
+    p = np.array([cam0[0] + 1.0, 0.0, cam0[2]])
+    from sgnav.frontend.triangulation import project
+
+    obs = [(kf, project(CAMERA.K, np.linalg.inv(T @ T_BODY_CAM), p[None])[0][0])
+           for kf, T in enumerate(poses)]
+    sm.add_landmark(0, p, obs)
+    sm.update()
+    assert sm.parallax_rad([0])[0] == pytest.approx(2 * np.arctan(0.05), rel=1e-6)
+    sm._factors[[i for i, f in enumerate(sm._factors) if f.kind == "proj"][0]].active = False
+    assert sm.parallax_rad([0])[0] == 0.0

@@ -188,3 +188,37 @@ def test_narrow_near_obstacles_are_dropped_wide_and_edge_ones_kept():
     out = suppress_narrow_obstacles(g, 2, 3)
     assert out[4, 3] and not out[5, 5:7].any() and not out[1, 2] and not out[3, 0]
     assert out.sum() == g.sum() + 1
+
+
+DEAD_END = """
+name: dead_end
+description: a corridor too narrow to turn in, closed 0.7 m ahead
+texture_seed: 5
+start: {x_m: 0.0, y_m: 0.0, yaw_deg: 0.0}
+goal_x_m: 2.0
+walls:
+  - {x0_m: -0.9, y0_m: 0.22, x1_m: 0.7, y1_m: 0.22, height_m: 0.5}
+  - {x0_m: -0.9, y0_m: -0.22, x1_m: 0.7, y1_m: -0.22, height_m: 0.5}
+  - {x0_m: -0.9, y0_m: -0.22, x1_m: -0.9, y1_m: 0.22, height_m: 0.5}
+  - {x0_m: 0.7, y0_m: -0.22, x1_m: 0.7, y1_m: 0.22, height_m: 0.5}
+boxes: []
+script:
+  - {length_m: 2.2}
+"""
+
+
+@pytest.mark.slow
+def test_a_dead_end_seen_in_the_map_stops_the_robot_before_the_wall(tmp_path):
+    """With nowhere to turn, the map's points on the closing wall stop the robot
+    (``blocked``) before it touches the wall; without the stop it drives into it."""
+    from dataclasses import replace
+
+    scenario = tmp_path / "dead_end.yaml"
+    scenario.write_text(DEAD_END)
+    config = NavigateConfig(max_cycles=40, stop_when_map_blocked=True)
+    stopped = navigate_sim(scenario, tmp_path / "stop", seed=1, config=config).report
+    assert stopped["stop_reason"] == StopReason.BLOCKED.value, stopped
+    assert stopped["collisions"] == 0 and stopped["min_clearance_m"] > 0
+    driven = navigate_sim(scenario, tmp_path / "drive", seed=1,
+                          config=replace(config, stop_when_map_blocked=False)).report
+    assert driven["collisions"] > 0, driven

@@ -585,6 +585,24 @@ class Smoother:
                              if self._factors[fid].kind == "proj" and self._factors[fid].active)
                          for i in ids], dtype=np.int64)
 
+    def parallax_rad(self, ids: list[int]) -> FloatArray:
+        """(N,) the angle (rad) at each landmark between the camera centres of the first
+        and the last keyframe that observe it (active projection factors; 0 if fewer
+        than two): how well its depth is determined."""
+        out = np.zeros(len(ids))
+        t_bc = self.T_body_cam[:, 3]
+        for n, lm in enumerate(ids):
+            kfs = [self._factors[fid].kf for fid in self._lm_factors.get(lm, [])
+                   if self._factors[fid].kind == "proj" and self._factors[fid].active]
+            if len(kfs) < 2 or not self._estimate.exists(L(lm)):
+                continue
+            p = self._estimate.atPoint3(L(lm))
+            a = (self.pose(min(kfs)) @ t_bc)[:3] - p
+            b = (self.pose(max(kfs)) @ t_bc)[:3] - p
+            c = float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-12))
+            out[n] = float(np.arccos(np.clip(c, -1.0, 1.0)))
+        return out
+
     def has_landmark(self, lm: int) -> bool:
         return lm in self.landmarks and self._estimate.exists(L(lm))
 

@@ -46,6 +46,9 @@ def register(subparsers: argparse._SubParsersAction, parents: list[argparse.Argu
     p.add_argument("--map-obstacles", choices=("on", "off"), default="on",
                    help="mark the map's points above the floor as obstacles in the "
                         "segmentation mask (default on; off: the ground model alone)")
+    p.add_argument("--stop-when-map-blocked", choices=("on", "off"), default="on",
+                   help="stand still (then end 'blocked') when the map's obstacle points "
+                        "alone block the chosen path within one cycle (default on)")
     add_rerun_args(p)
     p.set_defaults(func=run)
 
@@ -87,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
 
             config = NavigateConfig(max_cycles=args.max_cycles,
                                     command_mode=CommandMode(args.command),
-                                    map_obstacles=map_obstacles)
+                                    map_obstacles=map_obstacles,
+                                    stop_when_map_blocked=args.stop_when_map_blocked == "on")
             result = navigate_sim(args.sim, args.out, seed=args.seed, config=config,
                                   camera_noise=args.camera_noise, goal_x_m=args.goal_x,
                                   bridge=bridge, on_cycle=on_cycle)
@@ -96,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
 
             config = replace(NavigateConfig(time_scale=1.0), max_cycles=args.max_cycles,
                              command_mode=CommandMode(args.command),
-                             map_obstacles=map_obstacles)
+                             map_obstacles=map_obstacles,
+                             stop_when_map_blocked=args.stop_when_map_blocked == "on")
             result = navigate_robot(args.port, args.camera, args.out, calibration=args.calib,
                                     gait_file=args.gait, goal_x_m=args.goal_x, config=config,
                                     bridge=bridge, on_cycle=on_cycle)

@@ -45,7 +45,11 @@ class MapObstacleConfig:
     max_range_m: horizontal distance (m) from the camera within which points count.
     min_observations: keyframes a point must have been observed in (>= 2: every
     triangulated point has two). min_depth_m: depth (m, camera z) a point's foot needs
-    to count as in front of the camera."""
+    to count as in front of the camera. min_parallax_rad: the angle its observing
+    cameras subtend at it (first to last keyframe) must reach this (1 deg): near the
+    focus of expansion the forward-moving camera sees a point with almost no parallax,
+    its depth, and so its height, is ill-determined, and floor points there came out
+    over 5 cm high on `paper` (the caller applies it, see ``Smoother.parallax_rad``)."""
 
     enabled: bool = True
     min_height_m: float = 0.05
@@ -53,12 +57,15 @@ class MapObstacleConfig:
     max_range_m: float = 1.0
     min_observations: int = 2
     min_depth_m: float = 0.02
+    min_parallax_rad: float = 0.0175
 
     def __post_init__(self) -> None:
         if not 0.0 < self.min_height_m < self.max_height_m:
             raise PlanError("map obstacles need 0 < min_height_m < max_height_m")
         if self.max_range_m <= 0 or self.min_depth_m <= 0:
             raise PlanError("map obstacles need a positive max_range_m and min_depth_m")
+        if self.min_parallax_rad < 0:
+            raise PlanError("map obstacles need min_parallax_rad >= 0")
 
 
 def obstacle_points(points_world: FloatArray, observations: NDArray[np.int64],
