@@ -280,12 +280,17 @@ class Smoother:
         for obs in observations:
             self.add_observation(lm, *obs)
 
+    def _level_ratio(self, level: int | FloatArray) -> float | FloatArray:
+        """How many times a level-``level`` keypoint's sigma is the level-0 one (1 when
+        level weighting is off)."""
+        return (self.config.level_sigma_factor or 1.0) ** np.asarray(level, dtype=float)
+
     def pixel_noise(self, level: int = 0) -> gtsam.noiseModel.Base:
         """Robust pixel noise of a keypoint from pyramid level ``level``."""
         c = self.config
         level = int(level) if c.level_sigma_factor is not None else 0
         if level not in self._pixel_noise:
-            sigma = c.pixel_sigma_px * (c.level_sigma_factor or 1.0) ** level
+            sigma = c.pixel_sigma_px * float(self._level_ratio(level))
             self._pixel_noise[level] = gtsam.noiseModel.Robust.Create(
                 gtsam.noiseModel.mEstimator.Huber.Create(c.huber_k),
                 gtsam.noiseModel.Isotropic.Sigma(2, sigma))
@@ -477,9 +482,7 @@ class Smoother:
                 bad_lms[f.lm] = bad_lms.get(f.lm, 0) + 1
         retired = 0
         for lm in bad_lms:
-            good = sum(1 for fid in self._lm_factors[lm]
-                       if self._factors[fid].kind == "proj" and self._factors[fid].active)
-            if good < 2 or not self._landmark_ok(lm, self._estimate):
+            if len(self._active_projections(lm)) < 2 or not self._landmark_ok(lm, self._estimate):
                 self._retire(lm)
                 retired += 1
         return removed, retired
@@ -487,9 +490,8 @@ class Smoother:
     def _outliers(self, fids: list[int]) -> NDArray[np.bool_]:
         """Projection factors whose error exceeds ``outlier_px`` times their level's
         sigma ratio (a keypoint from a coarse level may be off by more pixels)."""
-        c = self.config
         levels = np.array([self._factors[fid].level for fid in fids], dtype=float)
-        limit = c.outlier_px * (c.level_sigma_factor or 1.0) ** levels
+        limit = self.config.outlier_px * self._level_ratio(levels)
         return self.reprojection_errors(fids) > limit
 
     def reprojection_errors(self, fids: list[int]) -> FloatArray:
@@ -547,9 +549,7 @@ class Smoother:
                     self._factors[fid].active = False
                     touched.add(self._factors[fid].lm)
             for lm in touched:
-                good = sum(1 for fid in self._lm_factors[lm]
-                           if self._factors[fid].kind == "proj" and self._factors[fid].active)
-                if good < 2:
+                if len(self._active_projections(lm)) < 2:
                     self._retire(lm, queue=False)
             self._pending = _Pending()  # the retire priors live in _factors already
             dropped = int(np.sum(bad))
@@ -578,12 +578,15 @@ class Smoother:
     def landmark_positions(self, ids: list[int]) -> FloatArray:
         return np.array([self._estimate.atPoint3(L(i)) for i in ids]).reshape(-1, 3)
 
+    def _active_projections(self, lm: int) -> list[_Factor]:
+        """Landmark ``lm``'s projection factors still in the graph."""
+        return [f for f in (self._factors[fid] for fid in self._lm_factors.get(lm, []))
+                if f.kind == "proj" and f.active]
+
     def observation_counts(self, ids: list[int]) -> NDArray[np.int64]:
         """(N,) how many keyframes observe each landmark (its active projection
         factors)."""
-        return np.array([sum(1 for fid in self._lm_factors.get(i, [])
-                             if self._factors[fid].kind == "proj" and self._factors[fid].active)
-                         for i in ids], dtype=np.int64)
+        return np.array([len(self._active_projections(i)) for i in ids], dtype=np.int64)
 
     def parallax_rad(self, ids: list[int]) -> FloatArray:
         """(N,) the angle (rad) at each landmark between the camera centres of the first
@@ -592,8 +595,7 @@ class Smoother:
         out = np.zeros(len(ids))
         t_bc = self.T_body_cam[:, 3]
         for n, lm in enumerate(ids):
-            kfs = [self._factors[fid].kf for fid in self._lm_factors.get(lm, [])
-                   if self._factors[fid].kind == "proj" and self._factors[fid].active]
+            kfs = [f.kf for f in self._active_projections(lm)]
             if len(kfs) < 2 or not self._estimate.exists(L(lm)):
                 continue
             p = self._estimate.atPoint3(L(lm))
