@@ -99,3 +99,26 @@ def test_goal_centres_the_fan(setup):
     assert refs[0] < 0 < refs[-1]  # turns to both sides remain
     with pytest.raises(PlanError):
         PerceptionPlanner(camera, T_body_cam, gait, None).step(None, np.eye(4), 0)
+
+
+def test_preferred_clearance_goes_around_a_gap_it_could_just_pass(setup):
+    camera, T_body_cam, gait = setup
+    # A 10 cm gap straight towards the goal: the 5.1 cm head with its 1 cm margin passes,
+    # with 4 cm of preferred clearance each side it does not.
+    rects = [(0.3, 0.45, 0.05, 0.18), (0.3, 0.45, -0.18, -0.05)]
+    goal = np.array([2.0, 0.0])
+    paths = {}
+    for clearance in (0.0, 0.04):
+        planner = PerceptionPlanner(camera, T_body_cam, gait, None,
+                                    PlannerConfig(clearance_m=clearance))
+        steps, poses = drive(planner, gait, rects, (0.0, 0.0, 0.0), 12, goal=goal)
+        assert not any(capsule_hits_rect(poses, FootprintConfig(), r).any() for r in rects)
+        first = steps[0].plan.selection
+        assert (first.clear_steps <= first.free_steps).all()
+        assert steps[0].plan.to_record()["clear_steps"] == first.clear_steps.tolist()
+        paths[clearance] = poses
+    through = paths[0.0]
+    around = paths[0.04]
+    assert np.abs(through[:, 1]).max() < 0.01           # threads the gap
+    at_gap = (around[:, 0] > 0.25) & (around[:, 0] < 0.5)
+    assert np.abs(around[at_gap, 1]).min() > 0.18        # passes beside the obstacles

@@ -141,3 +141,53 @@ def test_with_a_goal_any_long_enough_candidate_may_win_and_the_goal_decides(gait
     assert sel.free_steps.tolist() == [2, 2, 2, 2, 4] and sel.chosen == 4
     with pytest.raises(PlanError):
         select(c, status, np.zeros(3))
+
+
+def test_preferred_clearance_ranks_before_the_goal(gait):
+    cfg = TrajectoryConfig(n_trajectories=5, horizon_cycles=4, steps_per_cycle=2)
+    c = sample_candidates(gait, cfg)
+    S = c.poses.shape[1] - 1
+    status = np.zeros((5, S + 1), dtype=np.int8)   # the footprint itself: all free
+    clear = np.zeros_like(status)
+    clear[2, 2] = PoseStatus.BLOCKED               # straight squeezes past something
+    clear[1, 3] = PoseStatus.BLOCKED
+    clear[3, 5] = PoseStatus.BLOCKED
+    clear[0, 4] = PoseStatus.UNKNOWN               # unseen with the wider footprint: clear
+    goal = c.heading_ref_rad                       # goal straight ahead
+    assert select(c, status, goal).chosen == 2     # without the clearance check
+    sel = select(c, status, goal, clear_status=clear)
+    assert sel.clear_steps.tolist() == [S, 2, 1, 4, S]
+    assert sel.free_steps.tolist() == [S] * 5      # the path is the footprint's
+    assert sel.chosen == 0                         # the nearest of those keeping clearance
+    # "Enough" of 4 steps: 3 keeps clearance long enough and points nearer the goal.
+    assert select(c, status, goal, enough_free_steps=4, clear_status=clear).chosen == 3
+    # Clear steps never exceed free steps: a footprint blocked at step 3 ends both.
+    status[4, 3] = PoseStatus.BLOCKED
+    assert select(c, status, goal, clear_status=clear).clear_steps[4] == 2
+    # None keeps clearance: the one keeping it longest wins, before the goal.
+    clear[[0, 4], 1] = PoseStatus.BLOCKED
+    assert select(c, status, goal, clear_status=clear).chosen == 3
+    # Without a goal the clear length is the primary key as well.
+    assert select(c, status, clear_status=clear).chosen == 3
+    with pytest.raises(PlanError):
+        select(c, status, goal, clear_status=clear[:, :-1])
+
+
+def test_goal_tolerance_lets_the_side_seen_free_further_win(gait):
+    cfg = TrajectoryConfig(n_trajectories=5, horizon_cycles=4, steps_per_cycle=2)
+    c = sample_candidates(gait, cfg)
+    S = c.poses.shape[1] - 1
+    status = np.zeros((5, S + 1), dtype=np.int8)
+    status[2, 2] = PoseStatus.BLOCKED      # straight blocked early
+    status[1, S - 1] = PoseStatus.BLOCKED  # right one: S-2 free, "enough" all the same
+    # The goal 0.5 deg right of straight: the right candidate is nearer by 1 deg.
+    goal = c.heading_ref_rad + np.deg2rad(0.5)
+    enough = S - 2
+    assert select(c, status, goal, enough_free_steps=enough).chosen == 1
+    # Within 5 deg the two count as equally near and the left one, free to the
+    # horizon, wins; the tolerance does not reach the +-60 deg ones.
+    sel = select(c, status, goal, enough_free_steps=enough, goal_tolerance_rad=np.deg2rad(5))
+    assert sel.chosen == 3
+    status[3, S - 1] = PoseStatus.BLOCKED  # equal free length: nearest again
+    assert select(c, status, goal, enough_free_steps=enough,
+                  goal_tolerance_rad=np.deg2rad(5)).chosen == 1

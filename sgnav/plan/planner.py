@@ -11,7 +11,7 @@ projection (x, y, yaw).
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -67,7 +67,14 @@ class PlannerConfig:
     sides). goal_free_fraction: with a goal, every candidate seen free for at least this
     fraction of the horizon is good enough and the one heading nearest to the goal is
     chosen (the longest free one wins only when none is; choosing by curvature alone
-    sent the robot along the first free side, away from the goal)."""
+    sent the robot along the first free side, away from the goal). clearance_m: the
+    preferred clearance beyond the footprint's margin: the candidates are checked again
+    with a footprint this much wider, and keeping that clearance long enough ranks
+    before the goal (see ``select``; 0: off). On field seeds the robot otherwise took
+    gaps it could just pass and drove into pockets behind them. goal_tolerance_rad:
+    candidates pointing within this of the goal-nearest one count as equally near; the
+    one seen free further wins (the two candidates either side of a goal straight ahead
+    differ only by the robot's heading noise)."""
 
     trajectories: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     footprint: FootprintConfig = field(default_factory=lambda: FootprintConfig(margin_m=0.01))
@@ -75,6 +82,8 @@ class PlannerConfig:
     min_remaining_cycles: float = 1.5
     max_goal_offset_rad: float = float(np.deg2rad(30.0))
     goal_free_fraction: float = 0.75
+    clearance_m: float = 0.04
+    goal_tolerance_rad: float = float(np.deg2rad(10.0))
 
 
 def _r(a: Any, nd: int = 5) -> Any:
@@ -128,7 +137,8 @@ class PlanState:
             "cycle": self.cycle, "reason": self.reason.value,
             "pose": _r(self.pose_world), "chosen": sel.chosen,
             "heading_ref_rad": _r(self.candidates.heading_ref_rad),
-            "free_steps": sel.free_steps.tolist(), "lengths_m": _r(sel.free_length_m),
+            "free_steps": sel.free_steps.tolist(), "clear_steps": sel.clear_steps.tolist(),
+            "lengths_m": _r(sel.free_length_m),
             "end_status": [PoseStatus(int(s)).name.lower() for s in sel.end_status],
             "candidates": _r(self.candidates_world[..., :2], 4),
             "status": sel.status.tolist(),
@@ -169,6 +179,11 @@ class PerceptionPlanner:
         self.classifier = classifier
         self.config = config
         self.checker = FootprintChecker(camera, T_body_cam, config.footprint)
+        self.clear_checker = None
+        if config.clearance_m > 0:
+            wide = replace(config.footprint,
+                           margin_m=config.footprint.margin_m + config.clearance_m)
+            self.clear_checker = FootprintChecker(camera, T_body_cam, wide)
         self.controller = TrackingController(gait, config.controller)
         self._plan: PlanState | None = None
         self._previous: tuple[NDArray[np.bool_], FloatArray] | None = None
@@ -248,12 +263,17 @@ class PerceptionPlanner:
             center = float(np.clip(goal_rel, -lim, lim))
         cands = candidates_for(self.gait, self.config.trajectories, center)
         status = self.checker.check(cands.poses, traversable, previous)
+        clear = None
+        if self.clear_checker is not None:
+            clear = self.clear_checker.check(cands.poses, traversable, previous)
         if goal_rel is None:
-            sel = select(cands, status)
+            sel = select(cands, status, clear_status=clear)
         else:
             S = cands.poses.shape[1] - 1
             sel = select(cands, status, wrap_angle(cands.heading_ref_rad - goal_rel),
-                         enough_free_steps=int(np.ceil(self.config.goal_free_fraction * S)))
+                         enough_free_steps=int(np.ceil(self.config.goal_free_fraction * S)),
+                         clear_status=clear,
+                         goal_tolerance_rad=self.config.goal_tolerance_rad)
         world = compose(pose, cands.poses)
         k = sel.chosen
         last = max(int(sel.free_steps[k]), 1)

@@ -137,7 +137,8 @@ class Selection:
     status: (n, S+1) PoseStatus per pose. free_steps: (n,) steps before the first
     non-free pose (pose 0, the current pose, is not checked). free_length_m: (n,).
     end_status: (n,) status of the first non-free pose (FREE when none is).
-    chosen: index of the chosen trajectory.
+    chosen: index of the chosen trajectory. clear_steps: (n,) steps of the free part
+    that keep the preferred clearance (``free_steps`` when none was checked).
     """
 
     status: NDArray[np.int8]
@@ -145,11 +146,22 @@ class Selection:
     free_length_m: FloatArray
     end_status: NDArray[np.int8]
     chosen: int
+    clear_steps: NDArray[np.int64]
+
+
+def _steps_before(stop: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """Per row of ``stop`` (n, S+1): steps before the first stopping pose (pose 0, the
+    current pose, is not checked)."""
+    S = stop.shape[1] - 1
+    s = stop[:, 1:]
+    return np.where(s.any(axis=1), np.argmax(s, axis=1), S)
 
 
 def select(candidates: Candidates, status: NDArray[np.int8],
            goal_offset_rad: FloatArray | None = None,
-           enough_free_steps: int | None = None) -> Selection:
+           enough_free_steps: int | None = None,
+           clear_status: NDArray[np.int8] | None = None,
+           goal_tolerance_rad: float = 0.0) -> Selection:
     """Check each trajectory up to its first non-free pose and choose one.
 
     Without a goal: the longest free one, ties (equal free steps) going to the least
@@ -157,27 +169,47 @@ def select(candidates: Candidates, status: NDArray[np.int8],
     candidate's angle away from the goal, rad; sign ignored): every candidate free for
     at least ``enough_free_steps`` steps (default: the whole horizon) is acceptable, and
     the one pointing nearest to the goal wins; when none is, the longest free ones
-    compete the same way. Without a goal, ``enough_free_steps`` is ignored.
+    compete the same way. Candidates pointing within ``goal_tolerance_rad`` of the
+    nearest one count as equally near (one each side of the goal, say) and the one
+    seen free further wins among them. Without a goal, ``enough_free_steps`` is
+    ignored.
+
+    ``clear_status`` (n, S+1): the same poses checked with a wider footprint (the
+    preferred clearance); only its blocked poses count (its footprint leaves the image
+    sooner, and unseen is not close). The steps it keeps clear, capped as above, rank
+    before everything else: a candidate that keeps the wider clearance long enough beats
+    one that only squeezes by, and among squeezing ones the one keeping clearance longest
+    wins; between ties it also breaks ties before the free length. The path still ends
+    at ``status``'s first non-free pose.
     """
     status = np.asarray(status, dtype=np.int8)
     if status.shape != candidates.poses.shape[:2]:
         raise PlanError(f"status must have shape {candidates.poses.shape[:2]}")
     S = status.shape[1] - 1
-    nonfree = status[:, 1:] != PoseStatus.FREE
-    first = np.where(nonfree.any(axis=1), np.argmax(nonfree, axis=1), S)  # steps free
+    first = _steps_before(status != PoseStatus.FREE)
     end_status = np.where(first < S, status[np.arange(len(first)), np.minimum(first + 1, S)],
                           PoseStatus.FREE).astype(np.int8)
     length = candidates.arc_length_m[first]
     index = np.arange(len(first))
+    clear = first
+    if clear_status is not None:
+        clear_status = np.asarray(clear_status, dtype=np.int8)
+        if clear_status.shape != status.shape:
+            raise PlanError(f"clear_status must have shape {status.shape}")
+        clear = np.minimum(_steps_before(clear_status == PoseStatus.BLOCKED), first)
+    # lexsort: the last key is the primary one.
     if goal_offset_rad is None:
-        # lexsort: last key is primary.
-        order = np.lexsort((index, candidates.curvature_cost, -first))
+        keys = [index, candidates.curvature_cost, -first, -clear]
     else:
         goal = np.abs(np.asarray(goal_offset_rad, dtype=float))
         if goal.shape != first.shape:
             raise PlanError(f"goal_offset_rad must have shape {first.shape}")
         enough = S if enough_free_steps is None else min(int(enough_free_steps), S)
         # Free steps beyond "enough" do not count: the goal decides among those.
-        capped = np.minimum(first, enough)
-        order = np.lexsort((index, candidates.curvature_cost, goal, -capped))
-    return Selection(status, first.astype(np.int64), length, end_status, int(order[0]))
+        tier = np.minimum(clear, enough) * (S + 1) + np.minimum(first, enough)
+        best = tier == tier.max()
+        near = best & (goal <= goal[best].min() + goal_tolerance_rad)
+        keys = [index, candidates.curvature_cost, goal, -first, -clear, ~near]
+    order = np.lexsort(tuple(keys))
+    return Selection(status, first.astype(np.int64), length, end_status, int(order[0]),
+                     clear.astype(np.int64))
