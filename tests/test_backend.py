@@ -323,3 +323,18 @@ def test_parallax_is_the_angle_the_observing_cameras_subtend():
     assert sm.parallax_rad([0])[0] == pytest.approx(2 * np.arctan(0.05), rel=1e-6)
     sm._factors[[i for i, f in enumerate(sm._factors) if f.kind == "proj"][0]].active = False
     assert sm.parallax_rad([0])[0] == 0.0
+
+
+def test_an_update_of_two_poses_alone_is_solved():
+    """A manoeuvre frame that brings no landmark (its partner frame was snow) adds one
+    pose tied to the first by known motion: the ordering groups must not ask CCOLAMD
+    for more groups than it has variables (it failed with "given ordering contains
+    variables that are not involved in the factor graph")."""
+    sm = Smoother(CAMERA.K, T_BODY_CAM)
+    sm.add_keyframe(0, np.eye(4), prior=True)
+    sm.update()
+    T_01 = planar_pose(0.0, 0.03, 0.05)
+    sm.add_keyframe(1, T_01)
+    sm.add_between(0, 1, T_01, np.diag([1e-4] * 3 + [1e-6] * 3))
+    sm.update()
+    assert np.allclose(sm.pose(1), T_01, atol=1e-6)

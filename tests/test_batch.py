@@ -109,6 +109,25 @@ def test_unreadable_frame_counts_as_lost(short_run, tmp_path):
     assert r["frames"] == 12 + 3
 
 
+def test_corrupted_first_frame_still_initializes_from_the_manoeuvre(short_run, tmp_path):
+    """Frame 0 snow (decodable, nothing to match): the two manoeuvre frames are tied by
+    known motion to it, and so to each other; the map starts from them, metric."""
+    import cv2
+
+    run = tmp_path / "snow"
+    shutil.copytree(short_run, run)
+    rng = np.random.default_rng(0)
+    cv2.imwrite(str(run / "frames" / "000000.png"),
+                rng.integers(0, 256, (480, 640, 3), dtype=np.uint8))
+    clean = run_batch(short_run, tmp_path / "clean", BatchConfig())
+    r = run_batch(run, tmp_path / "res", BatchConfig())
+    assert r["init"] == "known_motion"
+    assert r["frames"] == clean["frames"]
+    assert r["frames_lost"] <= clean["frames_lost"] + 2
+    assert r["ate_rmse_m"] <= 3.0 * clean["ate_rmse_m"] + 0.002
+    assert abs(r["scale_factor"] - 1.0) < 0.05
+
+
 def test_batch_cli_errors_are_one_line(run_cli, tmp_path):
     res = run_cli("batch", tmp_path / "missing", "--out", tmp_path / "out")
     assert res.code == 2

@@ -353,16 +353,20 @@ class Smoother:
         and left free they dragged old poses into every update (on that run: update
         median 128 -> 45 ms, p95 503 -> 202 ms, ATE 20.9 -> 17.0 mm, same machine load).
         """
-        groups = gtsam.KeyGroupMap()
         new = {key for key in p.values.keys() if gtsam.Symbol(key).chr() == ord("x")}
-        for key in new:
-            groups.insert2(key, 2)
         recent = [kf for kf in self.keyframes[-(self.config.ordering_window_keyframes
                                                 + len(new)):] if X(kf) not in new]
-        for kf in recent:
-            groups.insert2(X(kf), 1)
-        for key in self._current_calibration_keys(p.values):
-            groups.insert2(key, 1)
+        wanted = {key: 2 for key in new}
+        wanted.update({X(kf): 1 for kf in recent})
+        wanted.update({key: 1 for key in self._current_calibration_keys(p.values)})
+        groups = gtsam.KeyGroupMap()
+        ordered = {key for i in range(p.graph.size()) for key in p.graph.at(i).keys()}
+        if len(ordered | set(wanted)) < 3:
+            # CCOLAMD takes group numbers below the number of variables it orders: two
+            # poses alone (a manoeuvre frame without landmarks) fail with group 2.
+            return groups
+        for key, group in wanted.items():
+            groups.insert2(key, group)
         return groups
 
     def _current_calibration_keys(self, new_values: gtsam.Values) -> list[int]:

@@ -269,6 +269,14 @@ class Localizer:
         self.smoother.add_between(kf_a, kf_b, T_ab_body, cov)
         created = self._triangulate_pair(self._kfs[kf_a], T_a, self._kfs[kf_b], T_b,
                                          known_pose=True)
+        if created < self.config.min_inliers:
+            # Frame a gave (almost) nothing (a corrupted first frame, say): the earlier
+            # manoeuvre frames are tied to this one by known motion as well.
+            for kf in self._kf_order:
+                k = self._kfs[kf]
+                if k.is_init and kf not in (kf_a, kf_b):
+                    created += self._triangulate_pair(k, self.smoother.pose(kf), self._kfs[kf_b],
+                                                      T_b, known_pose=True)
         # Observe existing landmarks from this frame too (several manoeuvre frames).
         matched = self._match_existing_into(kf_b, T_b)
         stats = self.smoother.update()
