@@ -21,7 +21,14 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class OrbConfig:
-    """n_features: per 640x480 image (scaled by area). grid_cols/rows: bucketing grid."""
+    """n_features: per 640x480 image (scaled by area). grid_cols/rows: bucketing grid.
+    level_offset: correct OpenCV's half-level-pixel offset of coarse-level keypoints
+    (``level_offset_px``). Off by default: with `sgnav batch` on 20 simulator runs
+    (paper, loop, turns and straight, seeds 0-2; 8 field navigation logs) it lowered the
+    summed ATE by 4.6 %, but was worse on 5 of them (better on 13), and on `paper`
+    seed 0 it lowered the clean run's ATE (2.4 -> 1.9 mm) but hardly the RF run's
+    (4.3 -> 4.2 mm), past twice the clean one. The graph's scale errors (README) are
+    larger than what it changes."""
 
     n_features: int = 1000
     scale_factor: float = 1.2
@@ -32,6 +39,7 @@ class OrbConfig:
     grid_rows: int = 12
     oversample: float = 2.5
     edge_px: int = 16
+    level_offset: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,6 +63,19 @@ class Features:
     def empty() -> Features:
         return Features(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 32), np.uint8),
                         np.zeros(0, np.int32), np.zeros(0))
+
+
+def level_offset_px(octave: NDArray[np.int32], scale_factor: float) -> FloatArray:
+    """What to add to OpenCV ORB's keypoint coordinates (both u and v, px) at pyramid
+    level ``octave`` to get image coordinates.
+
+    OpenCV reports a level's keypoint at ``pt_level * s`` (s = scale_factor**octave)
+    while its pyramid (``cv2.resize``) puts level pixel x at image coordinate
+    ``(x + 0.5) * s - 0.5``: without this the keypoints of level o sit
+    ``0.5 * (s - 1)`` px up and left of where they are (0.36 px at level 3, 1.3 px at
+    level 7); measured by detecting on an image and its mirror image.
+    """
+    return 0.5 * (np.power(float(scale_factor), np.asarray(octave, dtype=float)) - 1.0)
 
 
 class OrbExtractor:
@@ -91,8 +112,10 @@ class OrbExtractor:
         kps, desc = self._orb.compute(gray, kps)
         if desc is None or not kps:
             return Features.empty()
-        uv = np.array([k.pt for k in kps], dtype=float)
         octave = np.array([k.octave for k in kps], dtype=np.int32)
+        uv = np.array([k.pt for k in kps], dtype=float)
+        if self.config.level_offset:
+            uv += level_offset_px(octave, self.config.scale_factor)[:, None]
         response = np.array([k.response for k in kps], dtype=float)
         return Features(uv, self.camera.undistort_to_pixels(uv), desc, octave, response)
 
