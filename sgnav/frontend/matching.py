@@ -13,6 +13,11 @@ _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
 
 def hamming(a: NDArray[np.uint8], b: NDArray[np.uint8]) -> NDArray[np.int32]:
     """Row-wise Hamming distance of two (N,32) uint8 descriptor arrays -> (N,)."""
+    a = np.ascontiguousarray(a)
+    b = np.ascontiguousarray(b)
+    if a.shape[1] % 8 == 0:
+        x = np.bitwise_xor(a.view(np.uint64), b.view(np.uint64))
+        return np.bitwise_count(x).sum(axis=1, dtype=np.int32)
     return _POPCOUNT[np.bitwise_xor(a, b)].sum(axis=1, dtype=np.int32)
 
 
@@ -70,15 +75,71 @@ def mutual_matches(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
     """Mutual nearest neighbours between two descriptor sets, with a ratio test;
     ``allowed`` (N,M) masks pairs out (e.g. by an epipolar gate).
 
-    OpenCV's brute-force Hamming matcher with the mask (SIMD popcount: about 2 ms for
-    800 x 800 here, against 35 ms for the numpy all-pairs distances).
+    A sparse gate (an epipolar band leaves a few percent of the pairs) is matched on its
+    allowed pairs alone (vectorised, about 1 ms for 800 x 800 at a 2 px band); a dense
+    or absent one by OpenCV's brute-force Hamming matcher with the mask (SIMD popcount:
+    about 2 ms for 800 x 800, against 35 ms for numpy all-pairs distances). Both keep
+    the lowest index among equal distances, as OpenCV does, so they agree exactly.
     """
-    import cv2
-
     n_a, n_b = desc_a.shape[0], desc_b.shape[0]
     empty = np.zeros(0, np.int64)
     if n_a == 0 or n_b == 0:
         return empty, empty
+    if allowed is not None:
+        flat = np.flatnonzero(allowed)  # far faster than a 2-D np.nonzero
+        if flat.size <= _SPARSE_PAIRS_PER_ROW * n_a:
+            ia, ib = np.divmod(flat, n_b)
+            return _mutual_matches_pairs(desc_a, desc_b, ia, ib, max_distance, ratio)
+    return _mutual_matches_cv(desc_a, desc_b, max_distance, ratio, allowed)
+
+
+# Above this many allowed pairs per query row the mask counts as dense (OpenCV's matcher
+# then wins: it computes every pair, but with SIMD popcount).
+_SPARSE_PAIRS_PER_ROW = 64
+
+
+def _mutual_matches_pairs(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
+                          ia: NDArray[np.int64], ib: NDArray[np.int64], max_distance: int,
+                          ratio: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """``mutual_matches`` over the candidate pairs (ia[p], ib[p]) (row-major order)."""
+    empty = np.zeros(0, np.int64)
+    if ia.size == 0:
+        return empty, empty
+    ia = ia.astype(np.int64)
+    ib = ib.astype(np.int64)
+    dist = hamming(desc_a[ia], desc_b[ib]).astype(np.int64)
+    # Sorts on one int64 key (several times faster than lexsort). Forward: best and
+    # second best b of each a; the pairs come in row-major order and the sort is stable,
+    # so equal distances keep the lowest b index.
+    span = 8 * desc_a.shape[1] + 1  # distances are 0 .. 8 * bytes
+    order = np.argsort(ia * span + dist, kind="stable")
+    a_s, b_s, d_s = ia[order], ib[order], dist[order]
+    first = np.ones(a_s.size, dtype=bool)
+    first[1:] = a_s[1:] != a_s[:-1]
+    best = np.nonzero(first)[0]
+    nxt = np.minimum(best + 1, a_s.size - 1)
+    has_second = (best + 1 < a_s.size) & (a_s[nxt] == a_s[best])
+    keep = d_s[best] <= max_distance
+    keep &= ~has_second | (d_s[best] < ratio * d_s[nxt])
+    qa, qb = a_s[best][keep], b_s[best][keep]
+    # backward: best a of each b (equal distances: the lowest a index)
+    order = np.argsort((ib * span + dist) * desc_a.shape[0] + ia)
+    b_s2, a_s2 = ib[order], ia[order]
+    first = np.ones(b_s2.size, dtype=bool)
+    first[1:] = b_s2[1:] != b_s2[:-1]
+    back = np.full(desc_b.shape[0], -1, np.int64)
+    back[b_s2[first]] = a_s2[first]
+    mutual = back[qb] == qa
+    return qa[mutual], qb[mutual]
+
+
+def _mutual_matches_cv(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
+                       max_distance: int, ratio: float,
+                       allowed: NDArray[np.bool_] | None
+                       ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    import cv2
+
+    n_b = desc_b.shape[0]
     mask = None if allowed is None else np.ascontiguousarray(allowed, dtype=np.uint8)
     bf = cv2.BFMatcher(cv2.NORM_HAMMING)
     fwd = bf.knnMatch(desc_a, desc_b, k=2, mask=mask)

@@ -612,38 +612,43 @@ class Localizer:
         ka, kb = ia[qa], ib[qb]
         pts, ok = triangulate(self.K, T_wc_a, T_wc_b, a.features.uv_ideal[ka],
                               b.features.uv_ideal[kb], cfg.triangulation)
-        n = 0
-        for p, good, x, y in zip(pts, ok, ka, kb, strict=True):
-            if not good:
-                continue
-            lm = self._next_lm
-            self._next_lm += 1
-            self._lms[lm] = _Landmark(b.features.descriptors[y].copy(), b.kf)
-            a.lm_of_kp[x] = lm
-            b.lm_of_kp[y] = lm
-            self.smoother.add_landmark(
-                lm, p, [(a.kf, a.features.uv_ideal[x], a.features.octave[x]),
-                        (b.kf, b.features.uv_ideal[y], b.features.octave[y])])
-            if cfg.floor_prior:
-                self._floor_prior(lm, p, b.kf, T_b)
-            n += 1
-        return n
+        good = np.nonzero(ok)[0]
+        ka, kb, pts = ka[good], kb[good], pts[good]
+        lms = np.arange(self._next_lm, self._next_lm + good.size, dtype=np.int64)
+        self._next_lm += good.size
+        a.lm_of_kp[ka] = lms
+        b.lm_of_kp[kb] = lms
+        fa, fb = a.features, b.features
+        floor_sigma = self._floor_sigmas(pts, T_b) if cfg.floor_prior else None
+        for i, (lm, x, y) in enumerate(zip(lms.tolist(), ka.tolist(), kb.tolist(),
+                                           strict=True)):
+            self._lms[lm] = _Landmark(fb.descriptors[y].copy(), b.kf)
+            self.smoother.add_landmark(lm, pts[i], [(a.kf, fa.uv_ideal[x], fa.octave[x]),
+                                                    (b.kf, fb.uv_ideal[y], fb.octave[y])])
+            if floor_sigma is not None and floor_sigma[i] > 0:
+                if cfg.floor_frame is FloorFrame.WORLD:
+                    self.smoother.add_floor_prior(lm, pts[i], float(floor_sigma[i]),
+                                                  cfg.floor_tukey_c)
+                else:
+                    self.smoother.add_floor_prior_in_keyframe(lm, b.kf, float(floor_sigma[i]),
+                                                              cfg.floor_tukey_c)
+        return int(good.size)
 
-    def _floor_prior(self, lm: int, p_world: FloatArray, kf: int, T_world_body: FloatArray
-                     ) -> None:
-        """A floor prior on a new landmark that lies within the floor band."""
+    def _floor_sigmas(self, p_world: FloatArray, T_world_body: FloatArray) -> FloatArray:
+        """(N,) floor-prior sigma (m) of new landmarks at ``p_world`` (N,3), seen from a
+        keyframe at ``T_world_body``; 0 for those outside the floor band (no prior)."""
         cfg = self.config
-        p_body = np.linalg.inv(T_world_body) @ np.append(p_world, 1.0)
-        if cfg.floor_max_distance_m is not None and np.hypot(p_body[0], p_body[1]) > \
-                cfg.floor_max_distance_m:
-            return
-        sigma = float(np.hypot(cfg.floor_sigma_m, cfg.floor_angle_sigma_rad * np.linalg.norm(
-            p_body[:3] - self.T_body_cam[:3, 3])))
+        T_body_world = np.linalg.inv(T_world_body)
+        p_body = p_world @ T_body_world[:3, :3].T + T_body_world[:3, 3]
         if cfg.floor_frame is FloorFrame.WORLD:
-            if abs(p_world[2]) < cfg.floor_band_m:
-                self.smoother.add_floor_prior(lm, p_world, sigma, cfg.floor_tukey_c)
-        elif abs(p_body[2]) < cfg.floor_band_m:
-            self.smoother.add_floor_prior_in_keyframe(lm, kf, sigma, cfg.floor_tukey_c)
+            sel = np.abs(p_world[:, 2]) < cfg.floor_band_m
+        else:
+            sel = np.abs(p_body[:, 2]) < cfg.floor_band_m
+        if cfg.floor_max_distance_m is not None:
+            sel &= np.hypot(p_body[:, 0], p_body[:, 1]) <= cfg.floor_max_distance_m
+        sigma = np.hypot(cfg.floor_sigma_m, cfg.floor_angle_sigma_rad * np.linalg.norm(
+            p_body - self.T_body_cam[:3, 3], axis=1))
+        return np.where(sel, sigma, 0.0)
 
     def _match_existing_into(self, kf: int, T_world_body: FloatArray) -> int:
         """Observe already-mapped landmarks in keyframe ``kf`` (pose known)."""
