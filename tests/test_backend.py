@@ -203,6 +203,13 @@ def test_partial_estimate_refresh_matches_full_solution():
     assert not sm._estimate_stale
     for kf, T in zip(kfs, poses, strict=True):
         np.testing.assert_allclose(T, full.atPose3(X(kf)).matrix(), atol=1e-12)
+    # ... and the landmarks' bulk read (numpy mirror) with them, retired ones included
+    from gtsam.symbol_shorthand import L
+
+    ids = sorted(sm.landmarks | sm.retired)
+    assert len(ids) > 50 and sm.has_scale(0) and sm.has_bias(0)  # 1-vectors in the graph
+    np.testing.assert_allclose(sm.landmark_positions(ids),
+                               np.array([full.atPoint3(L(i)) for i in ids]), atol=1e-12)
 
 
 def test_recent_map_points_are_current_without_a_full_refresh():

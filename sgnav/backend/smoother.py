@@ -113,12 +113,18 @@ class Smoother:
         self._by_isam_index: dict[int, int] = {}
         self._pending = _Pending()
         self._estimate = gtsam.Values()
+        # Landmark positions of the estimate, mirrored in numpy for bulk reads (the
+        # front end reads hundreds a frame): row j is L(j), valid where _lm_known.
+        self._lm_xyz = np.zeros((0, 3))
+        self._lm_known = np.zeros(0, dtype=bool)
+        self._lm_active = np.zeros(0, dtype=bool)  # in self.landmarks (not retired)
         self.keyframes: list[int] = []
         self._kf_set: set[int] = set()
         self.landmarks: set[int] = set()
         self.retired: set[int] = set()
         self._lm_factors: dict[int, list[int]] = {}
         self._kf_factors: dict[int, list[int]] = {}
+        self._kf_keys: dict[int, set[int]] = {}  # keys of the factors on each X(kf)
         self._calibration_blocks: list[int] = []  # blocks with S or B variables
         self._updates = 0
         self._estimate_stale = False  # older variables not refreshed since an update
@@ -139,8 +145,10 @@ class Smoother:
         if f.lm >= 0:
             self._lm_factors.setdefault(f.lm, []).append(fid)
         for k in f.keys:
-            if gtsam.Symbol(k).chr() == ord("x"):
-                self._kf_factors.setdefault(gtsam.Symbol(k).index(), []).append(fid)
+            if k >> _CHR_SHIFT == _X_CHR:
+                kf = k & _INDEX_MASK
+                self._kf_factors.setdefault(kf, []).append(fid)
+                self._kf_keys.setdefault(kf, set()).update(f.keys)
         return fid
 
     def add_keyframe(self, kf: int, T_world_body_guess: FloatArray, prior: bool = False) -> None:
@@ -277,6 +285,8 @@ class Smoother:
             raise LocalizationError("a landmark enters the graph with two observations")
         self._pending.values.insert(L(lm), np.asarray(p_world, dtype=float))
         self.landmarks.add(lm)
+        self._grow_landmark_arrays(lm)
+        self._lm_active[lm] = True
         for obs in observations:
             self.add_observation(lm, *obs)
 
@@ -375,7 +385,43 @@ class Smoother:
         """Bring every variable of the estimate up to date (iSAM2's full solution)."""
         if force or self._estimate_stale:
             self._estimate = self._isam.calculateEstimate()
+            self._mirror_landmarks(self._estimate)
             self._estimate_stale = False
+
+    def _grow_landmark_arrays(self, lm: int) -> None:
+        n = self._lm_xyz.shape[0]
+        if lm < n:
+            return
+        m = max(lm + 1, 2 * n, 1024)
+        self._lm_xyz = np.concatenate([self._lm_xyz, np.zeros((m - n, 3))])
+        self._lm_known = np.concatenate([self._lm_known, np.zeros(m - n, bool)])
+        self._lm_active = np.concatenate([self._lm_active, np.zeros(m - n, bool)])
+
+    def _store_landmarks(self, ids: NDArray[np.int64], xyz: FloatArray) -> None:
+        """Mirror estimated landmark positions (N,3) of landmarks ``ids`` (N,)."""
+        if ids.size == 0:
+            return
+        self._grow_landmark_arrays(int(ids.max()))
+        self._lm_xyz[ids] = xyz
+        self._lm_known[ids] = True
+
+    def _mirror_landmarks(self, values: gtsam.Values) -> None:
+        """Mirror every landmark of ``values``.
+
+        Landmarks are the only Point3 variables, and Values and extractPoint3 both go in
+        key order. GTSAM 4.3's extractPoint3 appends a row of garbage per 1-vector value
+        (the S and B variables) after the points: only the first rows are read, and the
+        last of them is checked against the Values.
+        """
+        keys = np.array(values.keys(), dtype=np.uint64)
+        lm_keys = keys[(keys >> np.uint64(_CHR_SHIFT)) == np.uint64(_L_CHR)]
+        if lm_keys.size == 0:
+            return
+        xyz = gtsam.utilities.extractPoint3(values).reshape(-1, 3)[:lm_keys.size]
+        if xyz.shape[0] != lm_keys.size or not np.array_equal(
+                xyz[-1], values.atPoint3(int(lm_keys[-1]))):
+            raise LocalizationError("extractPoint3 does not list the landmarks in key order")
+        self._store_landmarks((lm_keys & np.uint64(_INDEX_MASK)).astype(np.int64), xyz)
 
     def _refresh_recent(self, new_values: gtsam.Values) -> None:
         """Refresh the estimate of the new variables and of those of the recent
@@ -384,20 +430,25 @@ class Smoother:
         only the local map."""
         keys = set(new_values.keys())
         for kf in self.keyframes[-self.config.estimate_window_keyframes:]:
-            for fid in self._kf_factors.get(kf, []):
-                keys.update(self._factors[fid].keys)
+            keys.update(self._kf_keys.get(kf, ()))
         keys.update(self._current_calibration_keys(new_values))
         fresh = gtsam.Values()
         isam = self._isam
+        lm_ids, lm_xyz = [], []
         for key in keys:
-            kind = gtsam.Symbol(key).chr()
-            if kind == ord("l"):
-                fresh.insert(key, isam.calculateEstimatePoint3(key))
-            elif kind == ord("x"):
+            kind = key >> _CHR_SHIFT
+            if kind == _L_CHR:
+                p = isam.calculateEstimatePoint3(key)
+                fresh.insert(key, p)
+                lm_ids.append(key & _INDEX_MASK)
+                lm_xyz.append(p)
+            elif kind == _X_CHR:
                 fresh.insert(key, isam.calculateEstimatePose3(key))
             else:
                 fresh.insert(key, isam.calculateEstimateVector(key))
         self._estimate.insert_or_assign(fresh)
+        self._store_landmarks(np.array(lm_ids, dtype=np.int64),
+                              np.array(lm_xyz, dtype=float).reshape(-1, 3))
         self._estimate_stale = True
 
     def _active_graph(self) -> tuple[gtsam.NonlinearFactorGraph, list[int]]:
@@ -453,6 +504,8 @@ class Smoother:
                 if queue and f.isam_index >= 0:
                     self._pending.remove.append(f.isam_index)
         self.landmarks.discard(lm)
+        if lm < self._lm_active.size:
+            self._lm_active[lm] = False
         self.retired.add(lm)
         if self._estimate.exists(L(lm)):
             p = self._estimate.atPoint3(L(lm))
@@ -538,6 +591,7 @@ class Smoother:
             estimate = gtsam.Values(self._estimate)
             estimate.update(result)
             self._estimate = estimate
+            self._mirror_landmarks(result)
             self._estimate_stale = False  # LM's solution now stands for the whole graph
             if rnd + 1 == rounds:
                 break
@@ -573,10 +627,14 @@ class Smoother:
         return np.asarray(self._isam.marginalCovariance(X(kf)))
 
     def landmark(self, lm: int) -> FloatArray:
-        return np.asarray(self._estimate.atPoint3(L(lm)))
+        return self.landmark_positions([lm])[0]
 
-    def landmark_positions(self, ids: list[int]) -> FloatArray:
-        return np.array([self._estimate.atPoint3(L(i)) for i in ids]).reshape(-1, 3)
+    def landmark_positions(self, ids: list[int] | NDArray[np.int64]) -> FloatArray:
+        """(N,3) estimated positions (world, m) of landmarks ``ids`` (N,)."""
+        idx = np.asarray(ids, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.max() >= self._lm_known.size or not self._lm_known[idx].all()):
+            raise LocalizationError("a landmark asked for is not in the estimate")
+        return self._lm_xyz[idx].copy()
 
     def _active_projections(self, lm: int) -> list[_Factor]:
         """Landmark ``lm``'s projection factors still in the graph."""
@@ -608,6 +666,14 @@ class Smoother:
     def has_landmark(self, lm: int) -> bool:
         return lm in self.landmarks and self._estimate.exists(L(lm))
 
+    def have_landmarks(self, ids: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """(N,) ``has_landmark`` of each of ``ids`` (N,)."""
+        idx = np.asarray(ids, dtype=np.int64).reshape(-1)
+        ok = np.zeros(idx.size, dtype=bool)
+        inside = idx < self._lm_known.size
+        ok[inside] = self._lm_known[idx[inside]] & self._lm_active[idx[inside]]
+        return ok
+
     def trajectory(self) -> tuple[list[int], FloatArray]:
         """Keyframe ids and their smoothed ``T_world_body`` (N,4,4)."""
         self.refresh()
@@ -617,6 +683,14 @@ class Smoother:
     @property
     def factor_count(self) -> int:
         return sum(1 for f in self._factors if f.active)
+
+
+# gtsam.Symbol keys: the character in the top byte, the index below it (read with bit
+# operations: constructing a gtsam.Symbol per key costs a wrapper call).
+_CHR_SHIFT = 56
+_INDEX_MASK = (1 << _CHR_SHIFT) - 1
+_X_CHR = ord("x")
+_L_CHR = ord("l")
 
 
 def _floor_kernel(tukey_c: float | None) -> gtsam.noiseModel.mEstimator.Base:

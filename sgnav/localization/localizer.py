@@ -390,8 +390,12 @@ class Localizer:
         ids: set[int] = set()
         for kf in recent:
             lm = self._kfs[kf].lm_of_kp
-            ids.update(int(i) for i in lm[lm >= 0])
-        return [i for i in ids if self.smoother.has_landmark(i) and not self._lms[i].culled]
+            ids.update(lm[lm >= 0].tolist())
+        # The set's own order is kept: the matcher breaks ties by position.
+        order = np.fromiter(ids, dtype=np.int64, count=len(ids))
+        order = order[self.smoother.have_landmarks(order)]
+        lms = self._lms
+        return [i for i in order.tolist() if not lms[i].culled]
 
     def _track(self, inp: FrameInput, feats: Features) -> FrameResult:
         cfg = self.config
