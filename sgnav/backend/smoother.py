@@ -47,6 +47,15 @@ class BackendConfig:
     max_depth_m: float = 50.0
     relinearize_threshold: float = 0.01  # m and rad (0.1 is far too coarse at 5 cm a cycle)
     relinearize_skip: int = 10
+    # Check for relinearization only from the root down, through cliques that need it
+    # (iSAM2's enablePartialRelinearizationCheck). The full check every
+    # relinearize_skip updates relinearized 400-900 variables at once on
+    # tools/bench_slam.py's run: those updates took 69 ms (median; 13 ms for the others)
+    # and set the update p95 (90 ms); with the partial check 18 ms, p95 28 ms. Off: the
+    # ATE changed by more than the noise of small perturbations on the noisy camera
+    # (seed 0, mm: paper 2.38 -> 2.05, loop 7.62 -> 7.66, turns 1.97 -> 2.35, straight
+    # 8.72 -> 7.79, paper with --camera-noise rf 4.26 -> 5.54).
+    partial_relinearization_check: bool = False
     prior_sigma_rot_rad: float = 1e-4
     prior_sigma_trans_m: float = 1e-4
     retired_landmark_sigma_m: float = 10.0
@@ -130,9 +139,11 @@ class Smoother:
         self._estimate_stale = False  # older variables not refreshed since an update
 
     def _new_isam(self) -> gtsam.ISAM2:
+        c = self.config
         params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(self.config.relinearize_threshold)
-        params.relinearizeSkip = self.config.relinearize_skip
+        params.setRelinearizeThreshold(c.relinearize_threshold)
+        params.relinearizeSkip = c.relinearize_skip
+        params.enablePartialRelinearizationCheck = c.partial_relinearization_check
         params.setFactorization("CHOLESKY")
         return gtsam.ISAM2(params)
 
