@@ -91,9 +91,9 @@ class OrbExtractor:
         kps, desc = self._orb.compute(gray, kps)
         if desc is None or not kps:
             return Features.empty()
-        uv = np.array([k.pt for k in kps], dtype=float)
-        octave = np.array([k.octave for k in kps], dtype=np.int32)
-        response = np.array([k.response for k in kps], dtype=float)
+        uv = cv2.KeyPoint_convert(kps).astype(float)  # float32 like KeyPoint.pt
+        octave = np.fromiter((k.octave for k in kps), dtype=np.int32, count=len(kps))
+        response = np.fromiter((k.response for k in kps), dtype=float, count=len(kps))
         return Features(uv, self.camera.undistort_to_pixels(uv), desc, octave, response)
 
     def _bucket(self, kps: list[cv2.KeyPoint]) -> list[cv2.KeyPoint]:
@@ -101,8 +101,8 @@ class OrbExtractor:
         leftover quota goes to the strongest remaining corners anywhere."""
         c = self.config
         n_cells = c.grid_cols * c.grid_rows
-        pts = np.array([k.pt for k in kps])
-        resp = np.array([k.response for k in kps])
+        pts = cv2.KeyPoint_convert(kps).astype(float)
+        resp = np.fromiter((k.response for k in kps), dtype=float, count=len(kps))
         col = np.clip((pts[:, 0] / self._cell_w).astype(int), 0, c.grid_cols - 1)
         row = np.clip((pts[:, 1] / self._cell_h).astype(int), 0, c.grid_rows - 1)
         cell = row * c.grid_cols + col
