@@ -26,6 +26,39 @@ def _stats(ms: list[float]) -> dict[str, float]:
     return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "n": int(a.size)}
 
 
+class _StageTimer:
+    """Wall time of named methods, call by call (ms), while in the ``with`` block: the
+    benchmark's per-stage breakdown. Wraps the class attributes and restores them."""
+
+    def __init__(self, stages: dict[str, tuple[type, str]]):
+        self.stages = stages
+        self.ms: dict[str, list[float]] = {name: [] for name in stages}
+        self._saved: list[tuple[type, str, object]] = []
+
+    def __enter__(self) -> _StageTimer:
+        for name, (cls, attr) in self.stages.items():
+            original = getattr(cls, attr)
+            self._saved.append((cls, attr, original))
+            setattr(cls, attr, self._timed(name, original))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for cls, attr, original in reversed(self._saved):
+            setattr(cls, attr, original)
+
+    def _timed(self, name: str, fn):  # noqa: ANN001, ANN202
+        import functools
+
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.ms[name].append((time.perf_counter() - t0) * 1e3)
+        return wrapper
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300)
@@ -59,7 +92,18 @@ def main(argv: list[str] | None = None) -> int:
         t2 = time.perf_counter()
         decode_ms.append((t1 - t0) * 1e3)
         orb_ms.append((t2 - t1) * 1e3)
-    report = run_batch(run_dir, work / "result", BatchConfig())
+    from sgnav.backend.smoother import Smoother
+    from sgnav.io.runlog import RunLog
+    from sgnav.localization.localizer import Localizer
+
+    # Per frame, every frame one call: decode, extract, process (the estimator). Per
+    # keyframe: the keyframe's landmarks (matching, triangulation, factors) and the
+    # back-end update (iSAM2, estimate refresh, outlier check).
+    stages = {"decode": (RunLog, "load_image"), "extract": (OrbExtractor, "extract"),
+              "process": (Localizer, "process"), "keyframe": (Localizer, "_make_keyframe"),
+              "backend_update": (Smoother, "update")}
+    with _StageTimer(stages) as timer:
+        report = run_batch(run_dir, work / "result", BatchConfig())
     frame_median = report["frame_ms"]["median"]
     out = {
         "frames": report["frames"],
@@ -71,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         "frame_ms": report["frame_ms"],
         "update_ms": report["update_ms"],
         "frame_over_orb": frame_median / float(np.median(orb_ms)),
+        "stages_ms": {name: _stats(ms) for name, ms in timer.ms.items() if ms},
         "frame_minus_decode_median_ms": frame_median - float(np.median(decode_ms)),
         "ate_rmse_m": report.get("ate_rmse_m"),
         "ate_percent_of_path": report.get("ate_percent_of_path"),
