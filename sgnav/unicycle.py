@@ -161,9 +161,13 @@ def relative_pose_piecewise(segments: list[tuple[float, float, float]] | NDArray
     state = np.zeros(3)
     cov = np.zeros((3, 3))
     Q = np.diag([speed_std_mps ** 2, residual_std_rps ** 2])
+    # Without control noise the covariance stays zero: skip its Jacobians (the pose is
+    # the same; the odometry factor's linearization calls this several times).
+    propagate = bool(np.any(Q))
     for v, w, dt in seg:
-        F, G = integrate_jacobians(state[2], v, w, dt)
-        cov = F @ cov @ F.T + G @ Q @ G.T
+        if propagate:
+            F, G = integrate_jacobians(state[2], v, w, dt)
+            cov = F @ cov @ F.T + G @ Q @ G.T
         state = np.array(integrate(state[0], state[1], state[2], v, w, dt), dtype=float)
     return se2_matrix(state[0], state[1], state[2]), cov
 

@@ -40,11 +40,12 @@ def measured_pose(rows: FloatArray, scale: float, bias_rps: float) -> FloatArray
     return T
 
 
-def _tangent_derivative(rows: FloatArray, s: float, b: float, which: int) -> FloatArray:
-    """d M / d p (6,) in M's local frame, p = s (which = 0) or b (which = 1)."""
+def _tangent_derivative(rows: FloatArray, s: float, b: float, which: int,
+                        M0: gtsam.Pose3) -> FloatArray:
+    """d M / d p (6,) in M's local frame, p = s (which = 0) or b (which = 1), at
+    ``M0`` = M(s, b)."""
     h = _STEP_SCALE if which == 0 else _STEP_BIAS_RPS
     ds, db = (h, 0.0) if which == 0 else (0.0, h)
-    M0 = gtsam.Pose3(measured_pose(rows, s, b))
     Mp = gtsam.Pose3(measured_pose(rows, s + ds, b + db))
     Mm = gtsam.Pose3(measured_pose(rows, s - ds, b - db))
     return (gtsam.Pose3.Logmap(M0.between(Mp)) - gtsam.Pose3.Logmap(M0.between(Mm))) / (2 * h)
@@ -76,10 +77,10 @@ def _error(rows: FloatArray, has_scale: bool, has_bias: bool, this: gtsam.Custom
         jacobians[1] = H_log @ H_B @ H_b
         j = 2
         if has_scale:
-            jacobians[j] = (H_log @ H_m @ _tangent_derivative(rows, s, b, 0)).reshape(6, 1)
+            jacobians[j] = (H_log @ H_m @ _tangent_derivative(rows, s, b, 0, M)).reshape(6, 1)
             j += 1
         if has_bias:
-            jacobians[j] = (H_log @ H_m @ _tangent_derivative(rows, s, b, 1)).reshape(6, 1)
+            jacobians[j] = (H_log @ H_m @ _tangent_derivative(rows, s, b, 1, M)).reshape(6, 1)
     return e
 
 
