@@ -9,6 +9,9 @@ from scipy.spatial import cKDTree
 FloatArray = NDArray[np.float64]
 
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
+# Above this many allowed pairs per query row the mask counts as dense (OpenCV's matcher
+# then wins: it computes every pair, but with SIMD popcount).
+_SPARSE_PAIRS_PER_ROW = 64
 
 
 def hamming(a: NDArray[np.uint8], b: NDArray[np.uint8]) -> NDArray[np.int32]:
@@ -91,11 +94,6 @@ def mutual_matches(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
             ia, ib = np.divmod(flat, n_b)
             return _mutual_matches_pairs(desc_a, desc_b, ia, ib, max_distance, ratio)
     return _mutual_matches_cv(desc_a, desc_b, max_distance, ratio, allowed)
-
-
-# Above this many allowed pairs per query row the mask counts as dense (OpenCV's matcher
-# then wins: it computes every pair, but with SIMD popcount).
-_SPARSE_PAIRS_PER_ROW = 64
 
 
 def _mutual_matches_pairs(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
