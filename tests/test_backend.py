@@ -330,3 +330,47 @@ def test_parallax_is_the_angle_the_observing_cameras_subtend():
     assert sm.parallax_rad([0])[0] == pytest.approx(2 * np.arctan(0.05), rel=1e-6)
     sm._factors[[i for i, f in enumerate(sm._factors) if f.kind == "proj"][0]].active = False
     assert sm.parallax_rad([0])[0] == 0.0
+
+
+def test_windowed_relinearization_holds_only_old_variables():
+    """On relinearization steps that are not full ones, the keys held at their
+    linearization point are exactly the old ones: no key of a recent keyframe's
+    factors, every older pose."""
+    from dataclasses import replace
+
+    from gtsam.symbol_shorthand import L
+
+    from sgnav.backend.smoother import BackendConfig
+    from sgnav.localization.localizer import LocalizerConfig
+
+    run = make_run(16, seed=3)
+    rng = np.random.default_rng(7)
+    backend = BackendConfig(relinearize_skip=2, full_relinearization_every=3,
+                            relinearize_window_keyframes=4)
+    loc = Localizer(CAMERA, T_BODY_CAM, NOISE, replace(LocalizerConfig(), backend=backend))
+    for i, inp in enumerate(run.inputs):
+        loc.process(inp, run.features(i, rng))
+    sm = loc.smoother
+    held = {}
+    for step in range(1, 7):
+        sm._isam_updates = step - 1
+        keys = sm._no_relin_keys()
+        held[step] = None if keys is None else set(_key_list(keys))
+    assert held[1] is None and held[3] is None and held[5] is None  # no relinearization
+    assert held[6] is None  # the full step (third relinearization)
+    recent = set().union(*(sm._kf_keys[kf] for kf in sm.keyframes[-4:]))
+    for step in (2, 4):
+        assert held[step] and not held[step] & recent
+        assert {X(kf) for kf in sm.keyframes[:-4]} - recent <= held[step]
+        assert X(sm.keyframes[0]) in held[step]
+        assert any(gtsam.Symbol(k).chr() == ord("l") for k in held[step])
+    assert L(0) in held[2] or L(0) in recent
+
+
+def _key_list(keys: gtsam.KeyList) -> list[int]:
+    out = []
+    copy = gtsam.KeyList(keys)
+    while not copy.empty():
+        out.append(copy.front())
+        copy.pop_front()
+    return out

@@ -56,6 +56,17 @@ class BackendConfig:
     # (seed 0, mm: paper 2.38 -> 2.05, loop 7.62 -> 7.66, turns 1.97 -> 2.35, straight
     # 8.72 -> 7.79, paper with --camera-noise rf 4.26 -> 5.54).
     partial_relinearization_check: bool = False
+    # Every full_relinearization_every-th relinearization step considers all variables;
+    # the others only those of the last relinearize_window_keyframes keyframes (the older
+    # ones are held at their linearization point: iSAM2's noRelinKeys). 1: always all.
+    # Relinearizing old variables re-eliminates their long paths to the root: on
+    # tools/bench_slam.py's run those steps took 69 ms (median; the others 13 ms) and
+    # set the update p95; with 5 and 10, 29 ms (one step in five still 200 ms), update
+    # p95 90 -> 49 ms. ATE (mm) seed 0: paper 2.38 -> 2.33, loop 7.62 -> 7.61, turns
+    # 1.97 -> 1.92, straight 8.72 -> 8.58, paper rf 4.26 -> 3.94; seed 1: paper 5.51 ->
+    # 5.99, turns 7.96 -> 8.23, loop 5.46 -> 5.47; the bench run 17.62 -> 17.72.
+    full_relinearization_every: int = 5
+    relinearize_window_keyframes: int = 10
     prior_sigma_rot_rad: float = 1e-4
     prior_sigma_trans_m: float = 1e-4
     retired_landmark_sigma_m: float = 10.0
@@ -136,6 +147,7 @@ class Smoother:
         self._kf_keys: dict[int, set[int]] = {}  # keys of the factors on each X(kf)
         self._calibration_blocks: list[int] = []  # blocks with S or B variables
         self._updates = 0
+        self._isam_updates = 0  # update calls on the current ISAM2 (its relinearize count)
         self._estimate_stale = False  # older variables not refreshed since an update
 
     def _new_isam(self) -> gtsam.ISAM2:
@@ -145,7 +157,34 @@ class Smoother:
         params.relinearizeSkip = c.relinearize_skip
         params.enablePartialRelinearizationCheck = c.partial_relinearization_check
         params.setFactorization("CHOLESKY")
+        self._isam_updates = 0
         return gtsam.ISAM2(params)
+
+    def _no_relin_keys(self) -> gtsam.KeyList | None:
+        """Keys iSAM2 must not relinearize in the coming update: None but on the
+        relinearization steps that leave the old variables alone (see
+        ``full_relinearization_every``)."""
+        c = self.config
+        step = self._isam_updates + 1  # iSAM2 counts this update before deciding
+        if c.full_relinearization_every <= 1 or step % c.relinearize_skip:
+            return None
+        if (step // c.relinearize_skip) % c.full_relinearization_every == 0:
+            return None
+        recent_kfs = self.keyframes[-c.relinearize_window_keyframes:]
+        recent: set[int] = set()
+        for kf in recent_kfs:
+            recent.update(self._kf_keys.get(kf, ()))
+        recent_lms = np.array([k & _INDEX_MASK for k in recent if k >> _CHR_SHIFT == _L_CHR],
+                              dtype=np.int64)
+        old_lms = np.setdiff1d(np.nonzero(self._lm_known)[0], recent_lms)
+        keys = gtsam.utilities.createKeyList("l", old_lms.astype(float))
+        first_recent = recent_kfs[0] if recent_kfs else 0
+        older = [X(kf) for kf in self.keyframes if kf < first_recent]
+        older += [key for block in self._calibration_blocks[:-2] for key in (S(block), B(block))]
+        for key in older:
+            if key not in recent:  # e.g. the pose an odometry factor ties to the window
+                keys.push_back(key)
+        return keys
 
     # -- building the graph --------------------------------------------------------------
     def _add(self, f: _Factor) -> int:
@@ -337,7 +376,9 @@ class Smoother:
         p = self._pending
         self._pending = _Pending()
         try:
-            result = self._isam.update(p.graph, p.values, p.remove, self._ordering_groups(p))
+            result = self._isam.update(p.graph, p.values, p.remove, self._ordering_groups(p),
+                                       self._no_relin_keys())
+            self._isam_updates += 1
             for fid, idx in zip(p.factor_ids, result.getNewFactorsIndices(), strict=True):
                 self._factors[fid].isam_index = int(idx)
                 self._by_isam_index[int(idx)] = fid
