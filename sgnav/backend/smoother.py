@@ -77,7 +77,11 @@ class BackendConfig:
     # calibration), and in full every full_estimate_every updates and before any
     # whole-graph query. The front end's local map must lie within the window.
     estimate_window_keyframes: int = 10
-    full_estimate_every: int = 10
+    # 50: with the full relinearization steps (every relinearize_skip *
+    # full_relinearization_every updates), so that the two costly updates coincide
+    # (a full refresh is 25-30 ms at 14k landmarks). Every 10 or every 50 gave the same
+    # results on the eight simulator runs checked and the bench run.
+    full_estimate_every: int = 50
 
 
 @dataclass
