@@ -203,6 +203,13 @@ def test_partial_estimate_refresh_matches_full_solution():
     assert not sm._estimate_stale
     for kf, T in zip(kfs, poses, strict=True):
         np.testing.assert_allclose(T, full.atPose3(X(kf)).matrix(), atol=1e-12)
+    # ... and the landmarks' bulk read (numpy mirror) with them, retired ones included
+    from gtsam.symbol_shorthand import L
+
+    ids = sorted(sm.landmarks | sm.retired)
+    assert len(ids) > 50 and sm.has_scale(0) and sm.has_bias(0)  # 1-vectors in the graph
+    np.testing.assert_allclose(sm.landmark_positions(ids),
+                               np.array([full.atPoint3(L(i)) for i in ids]), atol=1e-12)
 
 
 def test_recent_map_points_are_current_without_a_full_refresh():
@@ -338,3 +345,47 @@ def test_an_update_of_two_poses_alone_is_solved():
     sm.add_between(0, 1, T_01, np.diag([1e-4] * 3 + [1e-6] * 3))
     sm.update()
     assert np.allclose(sm.pose(1), T_01, atol=1e-6)
+
+
+def test_windowed_relinearization_holds_only_old_variables():
+    """On relinearization steps that are not full ones, the keys held at their
+    linearization point are exactly the old ones: no key of a recent keyframe's
+    factors, every older pose."""
+    from dataclasses import replace
+
+    from gtsam.symbol_shorthand import L
+
+    from sgnav.backend.smoother import BackendConfig
+    from sgnav.localization.localizer import LocalizerConfig
+
+    run = make_run(16, seed=3)
+    rng = np.random.default_rng(7)
+    backend = BackendConfig(relinearize_skip=2, full_relinearization_every=3,
+                            relinearize_window_keyframes=4)
+    loc = Localizer(CAMERA, T_BODY_CAM, NOISE, replace(LocalizerConfig(), backend=backend))
+    for i, inp in enumerate(run.inputs):
+        loc.process(inp, run.features(i, rng))
+    sm = loc.smoother
+    held = {}
+    for step in range(1, 7):
+        sm._isam_updates = step - 1
+        keys = sm._no_relin_keys()
+        held[step] = None if keys is None else set(_key_list(keys))
+    assert held[1] is None and held[3] is None and held[5] is None  # no relinearization
+    assert held[6] is None  # the full step (third relinearization)
+    recent = set().union(*(sm._kf_keys[kf] for kf in sm.keyframes[-4:]))
+    for step in (2, 4):
+        assert held[step] and not held[step] & recent
+        assert {X(kf) for kf in sm.keyframes[:-4]} - recent <= held[step]
+        assert X(sm.keyframes[0]) in held[step]
+        assert any(gtsam.Symbol(k).chr() == ord("l") for k in held[step])
+    assert L(0) in held[2] or L(0) in recent
+
+
+def _key_list(keys: gtsam.KeyList) -> list[int]:
+    out = []
+    copy = gtsam.KeyList(keys)
+    while not copy.empty():
+        out.append(copy.front())
+        copy.pop_front()
+    return out

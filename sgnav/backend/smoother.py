@@ -47,6 +47,26 @@ class BackendConfig:
     max_depth_m: float = 50.0
     relinearize_threshold: float = 0.01  # m and rad (0.1 is far too coarse at 5 cm a cycle)
     relinearize_skip: int = 10
+    # Check for relinearization only from the root down, through cliques that need it
+    # (iSAM2's enablePartialRelinearizationCheck). The full check every
+    # relinearize_skip updates relinearized 400-900 variables at once on
+    # tools/bench_slam.py's run: those updates took 69 ms (median; 13 ms for the others)
+    # and set the update p95 (90 ms); with the partial check 18 ms, p95 28 ms. Off: the
+    # ATE changed by more than the noise of small perturbations on the noisy camera
+    # (seed 0, mm: paper 2.38 -> 2.05, loop 7.62 -> 7.66, turns 1.97 -> 2.35, straight
+    # 8.72 -> 7.79, paper with --camera-noise rf 4.26 -> 5.54).
+    partial_relinearization_check: bool = False
+    # Every full_relinearization_every-th relinearization step considers all variables;
+    # the others only those of the last relinearize_window_keyframes keyframes (the older
+    # ones are held at their linearization point: iSAM2's noRelinKeys). 1: always all.
+    # Relinearizing old variables re-eliminates their long paths to the root: on
+    # tools/bench_slam.py's run those steps took 69 ms (median; the others 13 ms) and
+    # set the update p95; with 5 and 10, 29 ms (one step in five still 200 ms), update
+    # p95 90 -> 49 ms. ATE (mm) seed 0: paper 2.38 -> 2.33, loop 7.62 -> 7.61, turns
+    # 1.97 -> 1.92, straight 8.72 -> 8.58, paper rf 4.26 -> 3.94; seed 1: paper 5.51 ->
+    # 5.99, turns 7.96 -> 8.23, loop 5.46 -> 5.47; the bench run 17.62 -> 17.72.
+    full_relinearization_every: int = 5
+    relinearize_window_keyframes: int = 10
     prior_sigma_rot_rad: float = 1e-4
     prior_sigma_trans_m: float = 1e-4
     retired_landmark_sigma_m: float = 10.0
@@ -57,7 +77,11 @@ class BackendConfig:
     # calibration), and in full every full_estimate_every updates and before any
     # whole-graph query. The front end's local map must lie within the window.
     estimate_window_keyframes: int = 10
-    full_estimate_every: int = 10
+    # 50: with the full relinearization steps (every relinearize_skip *
+    # full_relinearization_every updates), so that the two costly updates coincide
+    # (a full refresh is 25-30 ms at 14k landmarks). Every 10 or every 50 gave the same
+    # results on the eight simulator runs checked and the bench run.
+    full_estimate_every: int = 50
 
 
 @dataclass
@@ -113,22 +137,58 @@ class Smoother:
         self._by_isam_index: dict[int, int] = {}
         self._pending = _Pending()
         self._estimate = gtsam.Values()
+        # Landmark positions of the estimate, mirrored in numpy for bulk reads (the
+        # front end reads hundreds a frame): row j is L(j), valid where _lm_known.
+        self._lm_xyz = np.zeros((0, 3))
+        self._lm_known = np.zeros(0, dtype=bool)
+        self._lm_active = np.zeros(0, dtype=bool)  # in self.landmarks (not retired)
         self.keyframes: list[int] = []
         self._kf_set: set[int] = set()
         self.landmarks: set[int] = set()
         self.retired: set[int] = set()
         self._lm_factors: dict[int, list[int]] = {}
         self._kf_factors: dict[int, list[int]] = {}
+        self._kf_keys: dict[int, set[int]] = {}  # keys of the factors on each X(kf)
         self._calibration_blocks: list[int] = []  # blocks with S or B variables
         self._updates = 0
+        self._isam_updates = 0  # update calls on the current ISAM2 (its relinearize count)
         self._estimate_stale = False  # older variables not refreshed since an update
 
     def _new_isam(self) -> gtsam.ISAM2:
+        c = self.config
         params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(self.config.relinearize_threshold)
-        params.relinearizeSkip = self.config.relinearize_skip
+        params.setRelinearizeThreshold(c.relinearize_threshold)
+        params.relinearizeSkip = c.relinearize_skip
+        params.enablePartialRelinearizationCheck = c.partial_relinearization_check
         params.setFactorization("CHOLESKY")
+        self._isam_updates = 0
         return gtsam.ISAM2(params)
+
+    def _no_relin_keys(self) -> gtsam.KeyList | None:
+        """Keys iSAM2 must not relinearize in the coming update: None but on the
+        relinearization steps that leave the old variables alone (see
+        ``full_relinearization_every``)."""
+        c = self.config
+        step = self._isam_updates + 1  # iSAM2 counts this update before deciding
+        if c.full_relinearization_every <= 1 or step % c.relinearize_skip:
+            return None
+        if (step // c.relinearize_skip) % c.full_relinearization_every == 0:
+            return None
+        recent_kfs = self.keyframes[-c.relinearize_window_keyframes:]
+        recent: set[int] = set()
+        for kf in recent_kfs:
+            recent.update(self._kf_keys.get(kf, ()))
+        recent_lms = np.array([k & _INDEX_MASK for k in recent if k >> _CHR_SHIFT == _L_CHR],
+                              dtype=np.int64)
+        old_lms = np.setdiff1d(np.nonzero(self._lm_known)[0], recent_lms)
+        keys = gtsam.utilities.createKeyList("l", old_lms.astype(float))
+        first_recent = recent_kfs[0] if recent_kfs else 0
+        older = [X(kf) for kf in self.keyframes if kf < first_recent]
+        older += [key for block in self._calibration_blocks[:-2] for key in (S(block), B(block))]
+        for key in older:
+            if key not in recent:  # e.g. the pose an odometry factor ties to the window
+                keys.push_back(key)
+        return keys
 
     # -- building the graph --------------------------------------------------------------
     def _add(self, f: _Factor) -> int:
@@ -139,8 +199,10 @@ class Smoother:
         if f.lm >= 0:
             self._lm_factors.setdefault(f.lm, []).append(fid)
         for k in f.keys:
-            if gtsam.Symbol(k).chr() == ord("x"):
-                self._kf_factors.setdefault(gtsam.Symbol(k).index(), []).append(fid)
+            if k >> _CHR_SHIFT == _X_CHR:
+                kf = k & _INDEX_MASK
+                self._kf_factors.setdefault(kf, []).append(fid)
+                self._kf_keys.setdefault(kf, set()).update(f.keys)
         return fid
 
     def add_keyframe(self, kf: int, T_world_body_guess: FloatArray, prior: bool = False) -> None:
@@ -277,6 +339,8 @@ class Smoother:
             raise LocalizationError("a landmark enters the graph with two observations")
         self._pending.values.insert(L(lm), np.asarray(p_world, dtype=float))
         self.landmarks.add(lm)
+        self._grow_landmark_arrays(lm)
+        self._lm_active[lm] = True
         for obs in observations:
             self.add_observation(lm, *obs)
 
@@ -316,7 +380,9 @@ class Smoother:
         p = self._pending
         self._pending = _Pending()
         try:
-            result = self._isam.update(p.graph, p.values, p.remove, self._ordering_groups(p))
+            result = self._isam.update(p.graph, p.values, p.remove, self._ordering_groups(p),
+                                       self._no_relin_keys())
+            self._isam_updates += 1
             for fid, idx in zip(p.factor_ids, result.getNewFactorsIndices(), strict=True):
                 self._factors[fid].isam_index = int(idx)
                 self._by_isam_index[int(idx)] = fid
@@ -379,7 +445,43 @@ class Smoother:
         """Bring every variable of the estimate up to date (iSAM2's full solution)."""
         if force or self._estimate_stale:
             self._estimate = self._isam.calculateEstimate()
+            self._mirror_landmarks(self._estimate)
             self._estimate_stale = False
+
+    def _grow_landmark_arrays(self, lm: int) -> None:
+        n = self._lm_xyz.shape[0]
+        if lm < n:
+            return
+        m = max(lm + 1, 2 * n, 1024)
+        self._lm_xyz = np.concatenate([self._lm_xyz, np.zeros((m - n, 3))])
+        self._lm_known = np.concatenate([self._lm_known, np.zeros(m - n, bool)])
+        self._lm_active = np.concatenate([self._lm_active, np.zeros(m - n, bool)])
+
+    def _store_landmarks(self, ids: NDArray[np.int64], xyz: FloatArray) -> None:
+        """Mirror estimated landmark positions (N,3) of landmarks ``ids`` (N,)."""
+        if ids.size == 0:
+            return
+        self._grow_landmark_arrays(int(ids.max()))
+        self._lm_xyz[ids] = xyz
+        self._lm_known[ids] = True
+
+    def _mirror_landmarks(self, values: gtsam.Values) -> None:
+        """Mirror every landmark of ``values``.
+
+        Landmarks are the only Point3 variables, and Values and extractPoint3 both go in
+        key order. GTSAM 4.3's extractPoint3 appends a row of garbage per 1-vector value
+        (the S and B variables) after the points: only the first rows are read, and the
+        last of them is checked against the Values.
+        """
+        keys = np.array(values.keys(), dtype=np.uint64)
+        lm_keys = keys[(keys >> np.uint64(_CHR_SHIFT)) == np.uint64(_L_CHR)]
+        if lm_keys.size == 0:
+            return
+        xyz = gtsam.utilities.extractPoint3(values).reshape(-1, 3)[:lm_keys.size]
+        if xyz.shape[0] != lm_keys.size or not np.array_equal(
+                xyz[-1], values.atPoint3(int(lm_keys[-1]))):
+            raise LocalizationError("extractPoint3 does not list the landmarks in key order")
+        self._store_landmarks((lm_keys & np.uint64(_INDEX_MASK)).astype(np.int64), xyz)
 
     def _refresh_recent(self, new_values: gtsam.Values) -> None:
         """Refresh the estimate of the new variables and of those of the recent
@@ -388,20 +490,25 @@ class Smoother:
         only the local map."""
         keys = set(new_values.keys())
         for kf in self.keyframes[-self.config.estimate_window_keyframes:]:
-            for fid in self._kf_factors.get(kf, []):
-                keys.update(self._factors[fid].keys)
+            keys.update(self._kf_keys.get(kf, ()))
         keys.update(self._current_calibration_keys(new_values))
         fresh = gtsam.Values()
         isam = self._isam
+        lm_ids, lm_xyz = [], []
         for key in keys:
-            kind = gtsam.Symbol(key).chr()
-            if kind == ord("l"):
-                fresh.insert(key, isam.calculateEstimatePoint3(key))
-            elif kind == ord("x"):
+            kind = key >> _CHR_SHIFT
+            if kind == _L_CHR:
+                p = isam.calculateEstimatePoint3(key)
+                fresh.insert(key, p)
+                lm_ids.append(key & _INDEX_MASK)
+                lm_xyz.append(p)
+            elif kind == _X_CHR:
                 fresh.insert(key, isam.calculateEstimatePose3(key))
             else:
                 fresh.insert(key, isam.calculateEstimateVector(key))
         self._estimate.insert_or_assign(fresh)
+        self._store_landmarks(np.array(lm_ids, dtype=np.int64),
+                              np.array(lm_xyz, dtype=float).reshape(-1, 3))
         self._estimate_stale = True
 
     def _active_graph(self) -> tuple[gtsam.NonlinearFactorGraph, list[int]]:
@@ -457,6 +564,8 @@ class Smoother:
                 if queue and f.isam_index >= 0:
                     self._pending.remove.append(f.isam_index)
         self.landmarks.discard(lm)
+        if lm < self._lm_active.size:
+            self._lm_active[lm] = False
         self.retired.add(lm)
         if self._estimate.exists(L(lm)):
             p = self._estimate.atPoint3(L(lm))
@@ -542,6 +651,7 @@ class Smoother:
             estimate = gtsam.Values(self._estimate)
             estimate.update(result)
             self._estimate = estimate
+            self._mirror_landmarks(result)
             self._estimate_stale = False  # LM's solution now stands for the whole graph
             if rnd + 1 == rounds:
                 break
@@ -577,10 +687,14 @@ class Smoother:
         return np.asarray(self._isam.marginalCovariance(X(kf)))
 
     def landmark(self, lm: int) -> FloatArray:
-        return np.asarray(self._estimate.atPoint3(L(lm)))
+        return self.landmark_positions([lm])[0]
 
-    def landmark_positions(self, ids: list[int]) -> FloatArray:
-        return np.array([self._estimate.atPoint3(L(i)) for i in ids]).reshape(-1, 3)
+    def landmark_positions(self, ids: list[int] | NDArray[np.int64]) -> FloatArray:
+        """(N,3) estimated positions (world, m) of landmarks ``ids`` (N,)."""
+        idx = np.asarray(ids, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.max() >= self._lm_known.size or not self._lm_known[idx].all()):
+            raise LocalizationError("a landmark asked for is not in the estimate")
+        return self._lm_xyz[idx].copy()
 
     def _active_projections(self, lm: int) -> list[_Factor]:
         """Landmark ``lm``'s projection factors still in the graph."""
@@ -612,6 +726,14 @@ class Smoother:
     def has_landmark(self, lm: int) -> bool:
         return lm in self.landmarks and self._estimate.exists(L(lm))
 
+    def have_landmarks(self, ids: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """(N,) ``has_landmark`` of each of ``ids`` (N,)."""
+        idx = np.asarray(ids, dtype=np.int64).reshape(-1)
+        ok = np.zeros(idx.size, dtype=bool)
+        inside = idx < self._lm_known.size
+        ok[inside] = self._lm_known[idx[inside]] & self._lm_active[idx[inside]]
+        return ok
+
     def trajectory(self) -> tuple[list[int], FloatArray]:
         """Keyframe ids and their smoothed ``T_world_body`` (N,4,4)."""
         self.refresh()
@@ -621,6 +743,14 @@ class Smoother:
     @property
     def factor_count(self) -> int:
         return sum(1 for f in self._factors if f.active)
+
+
+# gtsam.Symbol keys: the character in the top byte, the index below it (read with bit
+# operations: constructing a gtsam.Symbol per key costs a wrapper call).
+_CHR_SHIFT = 56
+_INDEX_MASK = (1 << _CHR_SHIFT) - 1
+_X_CHR = ord("x")
+_L_CHR = ord("l")
 
 
 def _floor_kernel(tukey_c: float | None) -> gtsam.noiseModel.mEstimator.Base:
