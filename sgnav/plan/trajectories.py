@@ -179,8 +179,8 @@ def select(candidates: Candidates, status: NDArray[np.int8],
     sooner, and unseen is not close). The steps it keeps clear, capped as above, rank
     before everything else: a candidate that keeps the wider clearance long enough beats
     one that only squeezes by, and among squeezing ones the one keeping clearance longest
-    wins; between ties it also breaks ties before the free length. The path still ends
-    at ``status``'s first non-free pose.
+    wins; its uncapped length also breaks the remaining ties, before the free length.
+    The path still ends at ``status``'s first non-free pose.
     """
     status = np.asarray(status, dtype=np.int8)
     if status.shape != candidates.poses.shape[:2]:
