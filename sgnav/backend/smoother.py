@@ -419,17 +419,18 @@ class Smoother:
         and left free they dragged old poses into every update (on that run: update
         median 128 -> 45 ms, p95 503 -> 202 ms, ATE 20.9 -> 17.0 mm, same machine load).
         """
-        new = {key for key in p.values.keys() if gtsam.Symbol(key).chr() == ord("x")}
+        new = {key for key in p.values.keys() if key >> _CHR_SHIFT == _X_CHR}
         recent = [kf for kf in self.keyframes[-(self.config.ordering_window_keyframes
                                                 + len(new)):] if X(kf) not in new]
         wanted = {key: 2 for key in new}
         wanted.update({X(kf): 1 for kf in recent})
         wanted.update({key: 1 for key in self._current_calibration_keys(p.values)})
         groups = gtsam.KeyGroupMap()
-        ordered = {key for i in range(p.graph.size()) for key in p.graph.at(i).keys()}
-        if len(ordered | set(wanted)) < 3:
-            # CCOLAMD takes group numbers below the number of variables it orders: two
-            # poses alone (a manoeuvre frame without landmarks) fail with group 2.
+        # CCOLAMD takes group numbers below the number of variables it orders: two poses
+        # alone (a manoeuvre frame without landmarks) fail with group 2. Only a tiny
+        # update needs the new factors' keys counted.
+        if len(wanted) < 3 and len(set(wanted).union(
+                *(p.graph.at(i).keys() for i in range(p.graph.size())))) < 3:
             return groups
         for key, group in wanted.items():
             groups.insert2(key, group)
@@ -723,11 +724,9 @@ class Smoother:
             out[n] = float(np.arccos(np.clip(c, -1.0, 1.0)))
         return out
 
-    def has_landmark(self, lm: int) -> bool:
-        return lm in self.landmarks and self._estimate.exists(L(lm))
-
     def have_landmarks(self, ids: NDArray[np.int64]) -> NDArray[np.bool_]:
-        """(N,) ``has_landmark`` of each of ``ids`` (N,)."""
+        """(N,) whether each of ``ids`` (N,) is a landmark of the graph (not retired)
+        with a position in the estimate."""
         idx = np.asarray(ids, dtype=np.int64).reshape(-1)
         ok = np.zeros(idx.size, dtype=bool)
         inside = idx < self._lm_known.size
