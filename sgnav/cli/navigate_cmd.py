@@ -57,7 +57,6 @@ def run(args: argparse.Namespace) -> int:
     import json
     import signal
     import sys
-    from dataclasses import replace
 
     from sgnav.cli.rerun_args import bridge_from_args
     from sgnav.errors import ConfigError
@@ -68,7 +67,10 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--max-cycles must be at least 1, got {args.max_cycles}")
     if args.port is not None and not args.camera:
         raise ConfigError("--port needs --camera SRC")
-    map_obstacles = MapObstacleConfig(enabled=args.map_obstacles == "on")
+    # What both the simulated and the real robot take from the command line.
+    common = {"max_cycles": args.max_cycles, "command_mode": CommandMode(args.command),
+              "map_obstacles": MapObstacleConfig(enabled=args.map_obstacles == "on"),
+              "stop_when_map_blocked": args.stop_when_map_blocked == "on"}
     bridge = bridge_from_args(args)
     show = not args.quiet and sys.stderr.isatty()
     bar = None
@@ -88,20 +90,14 @@ def run(args: argparse.Namespace) -> int:
         if args.sim is not None:
             from sgnav.navigate_sim import navigate_sim
 
-            config = NavigateConfig(max_cycles=args.max_cycles,
-                                    command_mode=CommandMode(args.command),
-                                    map_obstacles=map_obstacles,
-                                    stop_when_map_blocked=args.stop_when_map_blocked == "on")
+            config = NavigateConfig(**common)
             result = navigate_sim(args.sim, args.out, seed=args.seed, config=config,
                                   camera_noise=args.camera_noise, goal_x_m=args.goal_x,
                                   bridge=bridge, on_cycle=on_cycle)
         else:
             from sgnav.navigate_sim import navigate_robot
 
-            config = replace(NavigateConfig(time_scale=1.0), max_cycles=args.max_cycles,
-                             command_mode=CommandMode(args.command),
-                             map_obstacles=map_obstacles,
-                             stop_when_map_blocked=args.stop_when_map_blocked == "on")
+            config = NavigateConfig(time_scale=1.0, **common)
             result = navigate_robot(args.port, args.camera, args.out, calibration=args.calib,
                                     gait_file=args.gait, goal_x_m=args.goal_x, config=config,
                                     bridge=bridge, on_cycle=on_cycle)
