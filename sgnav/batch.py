@@ -50,6 +50,9 @@ class BatchConfig:
     # scale and turn-rate bias). Off overrides what the run's meta.json asks for.
     floor_prior: bool = True
     odometry_calibration: bool = True
+    # Decode and extract the next frame's features in a worker thread while the
+    # estimator works on this one (OpenCV releases the GIL); the results are the same.
+    prefetch: bool = True
 
 
 ProgressFn = Callable[[Iterable[Any], int], Iterable[Any]]
@@ -208,6 +211,7 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
     localizer = Localizer(camera, run.meta.T_body_cam, noise, loc_cfg)
     extractor = OrbExtractor(camera, config.orb)
     frame_ms: list[float] = []
+    latency_ms: list[float] = []
     update_ms: list[float] = []
     unreadable = 0
     bridge = None
@@ -218,30 +222,29 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
     iterator: Iterable[Any] = inputs
     if progress is not None:
         iterator = progress(inputs, len(inputs))
-    for inp in iterator:
-        t0 = time.perf_counter()
-        try:
-            image = run.load_image(inp.event, grayscale=True)
-        except RunLogError as err:
-            log.warning("%s; the frame counts as lost", err)
-            unreadable += 1
-            image = None
-        if image is not None and image.shape[:2] != (camera.height, camera.width):
-            raise RunLogError(f"image is {image.shape[1]}x{image.shape[0]}, the camera "
-                              f"{camera.width}x{camera.height}", run.image_path(inp.event))
-        feats = extractor.extract(image) if image is not None else None
-        res = localizer.process(inp, feats)
-        frame_ms.append((time.perf_counter() - t0) * 1e3)
-        if res.update_ms:
-            update_ms.append(res.update_ms)
-        if bridge is not None:
-            # The online estimate at this frame, as the robot would have seen it.
-            T_world_cam_now = localizer.latest_body_pose() @ run.meta.T_body_cam
-            tracked_uv = feats.uv[res.tracked_mask] if (
-                feats is not None and res.tracked_mask is not None) else None
-            bridge.log_camera(inp.index, inp.t, T_world_cam_now, camera, image,
-                              tracked_uv if tracked_uv is not None else (
-                                  feats.uv if feats is not None else None))
+    with _FeaturesAhead(run, extractor, inputs, config.prefetch) as ahead:
+        for inp in iterator:
+            t0 = time.perf_counter()
+            frame = ahead.next(inp)
+            if frame.error is not None:
+                log.warning("%s; the frame counts as lost", frame.error)
+                unreadable += 1
+            t1 = time.perf_counter()
+            res = localizer.process(inp, frame.features)
+            t2 = time.perf_counter()
+            frame_ms.append((t2 - t0) * 1e3)
+            latency_ms.append(frame.extract_ms + (t2 - t1) * 1e3)
+            if res.update_ms:
+                update_ms.append(res.update_ms)
+            if bridge is not None:
+                # The online estimate at this frame, as the robot would have seen it.
+                feats, image = frame.features, frame.image
+                T_world_cam_now = localizer.latest_body_pose() @ run.meta.T_body_cam
+                tracked_uv = feats.uv[res.tracked_mask] if (
+                    feats is not None and res.tracked_mask is not None) else None
+                bridge.log_camera(inp.index, inp.t, T_world_cam_now, camera, image,
+                                  tracked_uv if tracked_uv is not None else (
+                                      feats.uv if feats is not None else None))
     if config.solver is Solver.BATCH:
         localizer.smoother.optimize_batch()
     ts, T_world_cam = localizer.trajectory_cam()
@@ -264,6 +267,7 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
         "map_points_written": map_info["points"],
         "runtime_s": time.perf_counter() - t_start,
         "frame_ms": _percentiles(frame_ms),
+        "frame_latency_ms": _percentiles(latency_ms),
         "update_ms": _percentiles(update_ms),
         "floor_plane": floor,
         "init": localizer.init_model,
@@ -292,6 +296,67 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
         bridge.close()
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
+
+
+@dataclass
+class _Frame:
+    image: np.ndarray | None
+    features: Any  # Features | None (None: the image was unreadable)
+    error: RunLogError | None
+    extract_ms: float  # decode and feature extraction of this frame
+
+
+class _FeaturesAhead:
+    """Each frame's image and features, decoded and extracted one frame ahead in a
+    worker thread (``prefetch``) or on request. ``next(inp)`` returns the frame of
+    ``inp``; inputs must be asked for in order. An image of the wrong size raises
+    there, as on the main thread."""
+
+    def __init__(self, run: RunLog, extractor: OrbExtractor, inputs: list[Any],
+                 prefetch: bool):
+        self._run = run
+        self._extractor = extractor
+        self._inputs = inputs
+        self._pool = None
+        self._pending: dict[int, Any] = {}
+        self._pos = 0
+        if prefetch:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sgnav-orb")
+
+    def __enter__(self) -> _FeaturesAhead:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._pool is not None:
+            for fut in self._pending.values():
+                fut.cancel()
+            self._pool.shutdown(wait=True)
+
+    def _load(self, inp: Any) -> _Frame:
+        t0 = time.perf_counter()
+        camera = self._run.meta.camera
+        try:
+            image = self._run.load_image(inp.event, grayscale=True)
+        except RunLogError as err:
+            return _Frame(None, None, err, (time.perf_counter() - t0) * 1e3)
+        if image.shape[:2] != (camera.height, camera.width):
+            raise RunLogError(f"image is {image.shape[1]}x{image.shape[0]}, the camera "
+                              f"{camera.width}x{camera.height}", self._run.image_path(inp.event))
+        feats = self._extractor.extract(image)
+        return _Frame(image, feats, None, (time.perf_counter() - t0) * 1e3)
+
+    def next(self, inp: Any) -> _Frame:
+        if self._pool is None:
+            return self._load(inp)
+        i = self._pos
+        self._pos += 1
+        if i not in self._pending:
+            self._pending[i] = self._pool.submit(self._load, inp)
+        if i + 1 < len(self._inputs):
+            self._pending[i + 1] = self._pool.submit(self._load, self._inputs[i + 1])
+        return self._pending.pop(i).result()
 
 
 def write_map(path: Path, points_world: np.ndarray) -> dict[str, int]:

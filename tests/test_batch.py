@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from sgnav.batch import BatchConfig, Solver, run_batch
+from sgnav.errors import RunLogError
 from sgnav.io.trajectory_files import read_tum
 from sgnav.localization.inputs import OdometrySource
 from sgnav.sim.rf_noise import CameraNoise
@@ -107,6 +108,29 @@ def test_unreadable_frame_counts_as_lost(short_run, tmp_path):
     assert r["frames_unreadable"] == 1
     assert r["frames_lost"] >= 1
     assert r["frames"] == 12 + 3
+
+
+def test_prefetch_gives_the_same_results(short_run, tmp_path):
+    """Decoding and extracting one frame ahead in a worker thread changes timings only."""
+    ahead = run_batch(short_run, tmp_path / "ahead", BatchConfig(prefetch=True))
+    serial = run_batch(short_run, tmp_path / "serial", BatchConfig(prefetch=False))
+    assert (tmp_path / "ahead" / "trajectory.tum").read_text() == (
+        tmp_path / "serial" / "trajectory.tum").read_text()
+    for key in ("frames_tracked", "landmarks", "ate_rmse_m", "scale_factor"):
+        assert ahead[key] == serial[key], key
+    # latency: the frame's own decode, extraction and processing
+    assert ahead["frame_latency_ms"]["median"] > 0
+
+
+@pytest.mark.parametrize("prefetch", [True, False])
+def test_wrong_image_size_is_an_error(short_run, tmp_path, prefetch):
+    import cv2
+
+    run = tmp_path / "small"
+    shutil.copytree(short_run, run)
+    cv2.imwrite(str(run / "frames" / "000006.png"), np.zeros((240, 320), np.uint8))
+    with pytest.raises(RunLogError, match="320x240"):
+        run_batch(run, tmp_path / "res", BatchConfig(prefetch=prefetch))
 
 
 def test_corrupted_first_frame_still_initializes_from_the_manoeuvre(short_run, tmp_path):

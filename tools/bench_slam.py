@@ -5,8 +5,13 @@
 Generates the run with the simulator (or reuses --run), then measures in this one
 process: (1) the baseline, ORB extraction alone on every frame's decoded image; (2) the
 whole estimator (`run_batch`: decode, ORB, motion-prior tracking, keyframes, iSAM2),
-frame by frame. Reports medians and 95th percentiles, and the ratio of the median frame
-time to the baseline's, so that numbers from noisy shared machines stay comparable.
+frame by frame, as `sgnav batch` runs it (the next frame decoded and extracted in a
+worker thread meanwhile); (3) the same with everything on one thread. Reports medians
+and 95th percentiles, and the ratio of the median frame time to the baseline's, so that
+numbers from noisy shared machines stay comparable.
+
+`frame_ms` is the main loop's time per frame (what sets a run's throughput),
+`frame_latency_ms` a frame's own decode, extraction and processing.
 """
 
 from __future__ import annotations
@@ -104,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
               "backend_update": (Smoother, "update")}
     with _StageTimer(stages) as timer:
         report = run_batch(run_dir, work / "result", BatchConfig())
+    serial = run_batch(run_dir, work / "serial", BatchConfig(prefetch=False))
     frame_median = report["frame_ms"]["median"]
     out = {
         "frames": report["frames"],
@@ -113,8 +119,13 @@ def main(argv: list[str] | None = None) -> int:
         "baseline_orb_ms": _stats(orb_ms),
         "decode_ms": _stats(decode_ms),
         "frame_ms": report["frame_ms"],
+        "frame_latency_ms": report["frame_latency_ms"],
         "update_ms": report["update_ms"],
         "frame_over_orb": frame_median / float(np.median(orb_ms)),
+        "serial": {"frame_ms": serial["frame_ms"], "runtime_s": serial["runtime_s"],
+                   "frame_over_orb": serial["frame_ms"]["median"] / float(np.median(orb_ms))},
+        "runtime_over_serial": report["runtime_s"] / serial["runtime_s"],
+        "serial_same_trajectory": serial.get("ate_rmse_m") == report.get("ate_rmse_m"),
         "stages_ms": {name: _stats(ms) for name, ms in timer.ms.items() if ms},
         "frame_minus_decode_median_ms": frame_median - float(np.median(decode_ms)),
         "ate_rmse_m": report.get("ate_rmse_m"),
