@@ -245,8 +245,9 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
                 bridge.log_camera(inp.index, inp.t, T_world_cam_now, camera, image,
                                   tracked_uv if tracked_uv is not None else (
                                       feats.uv if feats is not None else None))
+    batch_solver = None
     if config.solver is Solver.BATCH:
-        localizer.smoother.optimize_batch()
+        batch_solver = localizer.smoother.optimize_batch()
     ts, T_world_cam = localizer.trajectory_cam()
     est = Trajectory(ts, T_world_cam)
     write_tum(out / "trajectory.tum", est)
@@ -276,6 +277,8 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
         "odometry_speed_scale": localizer.speed_scale(),
         "odometry_turn_bias_rps": localizer.turn_bias(),
     }
+    if batch_solver is not None:
+        report["batch_solver"] = batch_solver
     truth = None
     if (run.run_dir / "truth.tum").is_file():
         truth = read_tum(run.run_dir / "truth.tum")

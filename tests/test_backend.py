@@ -163,6 +163,47 @@ def test_smoother_removes_outlier_observations():
     assert np.percentile(errs, 99) < loc.config.backend.outlier_px
 
 
+def test_level_free_gauge_takes_height_and_tilt_from_the_floor():
+    """With ``prior_free_level`` the first keyframe's prior holds x, y and yaw only: a
+    level keyframe 1 (planar prior) and the relative pose from a keyframe 0 pitched by
+    0.02 rad and 2 mm low put keyframe 0 there; the full prior holds it at the guess."""
+    T0_true = np.eye(4)
+    T0_true[:3, :3] = gtsam.Rot3.Ry(0.02).matrix()
+    T0_true[2, 3] = -0.002
+    T1 = planar_pose(0.05, 0.0, 0.0)
+    T_01 = np.linalg.inv(T0_true) @ T1
+    poses = {}
+    for free in (True, False):
+        sm = Smoother(CAMERA.K, T_BODY_CAM)
+        sm.add_keyframe(0, np.eye(4), prior=True, prior_free_level=free)
+        sm.add_keyframe(1, T1)
+        sm.add_between(0, 1, T_01, np.diag([1e-6] * 6))
+        sm.add_planar_prior(1, T1, 1e-3, 1e-3)
+        sm.update()
+        poses[free] = sm.pose(0)
+    # The free axes are the body's own: its z tilts with it (x moves by 2 mm * 0.02).
+    np.testing.assert_allclose(poses[True], T0_true, atol=5e-5)
+    np.testing.assert_allclose(poses[False], np.eye(4), atol=5e-4)  # prior 1e-4, the rest 1e-3
+
+
+def test_localizer_frees_the_gauge_level_only_with_planar_priors():
+    from dataclasses import replace
+
+    from sgnav.localization.localizer import LocalizerConfig
+
+    run = make_run(3, seed=1)
+    rng = np.random.default_rng(0)
+    for planar, free, expect_free in ((0.001, True, True), (None, True, False),
+                                      (0.001, False, False)):
+        cfg = replace(LocalizerConfig(), planar_sigma_z_m=planar, gauge_level_free=free)
+        loc = Localizer(CAMERA, T_BODY_CAM, NOISE, cfg)
+        loc.process(run.inputs[0], run.features(0, rng))
+        prior = next(f for f in loc.smoother._factors if f.kind == "prior")
+        sigmas = prior.factor.noiseModel().sigmas()
+        assert (sigmas[[0, 1, 5]] >= 1.0).all() == expect_free, (planar, free)
+        assert (sigmas[[2, 3, 4]] <= 1e-4).all()
+
+
 def test_smoother_rebuilds_instead_of_crashing():
     """A landmark placed behind the camera would make iSAM2 throw; the smoother survives."""
     sm = Smoother(CAMERA.K, T_BODY_CAM)

@@ -131,6 +131,10 @@ class Smoother:
         self._prior_noise = gtsam.noiseModel.Diagonal.Sigmas(
             np.array([c.prior_sigma_rot_rad] * 3 + [c.prior_sigma_trans_m] * 3)
         )
+        # Tangent order (rx, ry, rz, tx, ty, tz): roll, pitch and height 1 rad / 1 m, a
+        # regularizer only.
+        self._level_free_prior_noise = gtsam.noiseModel.Diagonal.Sigmas(
+            np.array([1.0, 1.0, c.prior_sigma_rot_rad] + [c.prior_sigma_trans_m] * 2 + [1.0]))
         self._retired_noise = gtsam.noiseModel.Isotropic.Sigma(3, c.retired_landmark_sigma_m)
         self._isam = self._new_isam()
         self._factors: list[_Factor] = []
@@ -205,8 +209,14 @@ class Smoother:
                 self._kf_keys.setdefault(kf, set()).update(f.keys)
         return fid
 
-    def add_keyframe(self, kf: int, T_world_body_guess: FloatArray, prior: bool = False) -> None:
-        """A new pose variable X(kf) initialised at ``T_world_body_guess`` (4,4)."""
+    def add_keyframe(self, kf: int, T_world_body_guess: FloatArray, prior: bool = False,
+                     prior_free_level: bool = False) -> None:
+        """A new pose variable X(kf) initialised at ``T_world_body_guess`` (4,4).
+
+        ``prior``: held at the guess (the gauge). ``prior_free_level``: only its x, y and
+        yaw are held; its height, roll and pitch are left to other factors (a floor
+        plane that defines the world's z = 0 measures them).
+        """
         if kf in self._kf_set:
             raise LocalizationError(f"keyframe {kf} exists already")
         pose = gtsam.Pose3(_orthonormal(T_world_body_guess))
@@ -214,7 +224,8 @@ class Smoother:
         self.keyframes.append(kf)
         self._kf_set.add(kf)
         if prior:
-            self._add(_Factor("prior", gtsam.PriorFactorPose3(X(kf), pose, self._prior_noise),
+            noise = self._level_free_prior_noise if prior_free_level else self._prior_noise
+            self._add(_Factor("prior", gtsam.PriorFactorPose3(X(kf), pose, noise),
                               (X(kf),), kf=kf))
 
     def add_between(self, kf_a: int, kf_b: int, T_a_b: FloatArray, cov6: FloatArray) -> None:
@@ -629,13 +640,17 @@ class Smoother:
             out[sel] = err
         return out
 
-    def optimize_batch(self, max_iterations: int = 100, rounds: int = 2) -> None:
+    def optimize_batch(self, max_iterations: int = 100, rounds: int = 2) -> dict[str, float]:
         """Levenberg-Marquardt over the whole active graph, from the current estimate;
         between rounds, projection factors above ``outlier_px`` are dropped (and
-        landmarks left with fewer than two retired), as in a final bundle adjustment."""
+        landmarks left with fewer than two retired), as in a final bundle adjustment.
+
+        Returns the graph's error at the start (the online estimate) and at the end of
+        each round (``error_start``, ``error_round1``, ...) and ``factors_dropped``."""
         if self._pending.graph.size() or self._pending.values.size():
             self.update()
         self.refresh()
+        info: dict[str, float] = {"factors_dropped": 0}
         for rnd in range(rounds):
             graph, _ = self._active_graph()
             values = gtsam.Values()
@@ -643,12 +658,15 @@ class Smoother:
             for key in self._estimate.keys():
                 if key in graph_keys:
                     _copy_value(self._estimate, values, key)
+            if rnd == 0:
+                info["error_start"] = graph.error(values)
             params = gtsam.LevenbergMarquardtParams()
             params.setMaxIterations(max_iterations)
             try:
                 result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
             except RuntimeError as err:
                 raise LocalizationError(f"batch optimization failed: {err}") from None
+            info[f"error_round{rnd + 1}"] = graph.error(result)
             estimate = gtsam.Values(self._estimate)
             estimate.update(result)
             self._estimate = estimate
@@ -668,7 +686,9 @@ class Smoother:
                     self._retire(lm, queue=False)
             self._pending = _Pending()  # the retire priors live in _factors already
             dropped = int(np.sum(bad))
+            info["factors_dropped"] += dropped
             log.info("batch round %d: %d factors dropped", rnd + 1, dropped)
+        return info
 
     # -- queries -------------------------------------------------------------------------
     def has_pose(self, kf: int) -> bool:

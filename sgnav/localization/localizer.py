@@ -67,6 +67,17 @@ class LocalizerConfig:
     # The body on a planar floor: height and tilt priors per keyframe (None: off).
     planar_sigma_z_m: float | None = 0.001
     planar_sigma_tilt_rad: float = 0.005
+    # With the planar priors on, the world frame is the floor's, and the first keyframe
+    # fixes only x, y and yaw (the gauge); its height and tilt are measured like every
+    # other keyframe's. Holding them at the level guess (False; always so with the planar
+    # priors off) holds the whole map in a frame tilted by the body's actual tilt at the
+    # first frame (a few mrad), and the floor factors turn a tilt into a scale error.
+    # Measured (`python tools/eval_localization.py --rf-seeds 0-2 --runs <8 field
+    # navigation logs>`, 23 runs): ATE summed 192.8 mm with the old settings (this off,
+    # no floor_max_distance_m), Sim(3) scale up to 2.5 % off; 70.2 mm and 1.0 % with
+    # both; either alone is worse than neither (210.8 with this off, 230.0 mm without
+    # the distance limit): the two biases had cancelled in part.
+    gauge_level_free: bool = True
     # Floor prior: new landmarks within floor_band_m of z = 0 get a z-prior.
     floor_prior: bool = True
     floor_band_m: float = 0.004  # narrow: points just above the floor bias the scale
@@ -74,9 +85,10 @@ class LocalizerConfig:
     floor_frame: FloorFrame = FloorFrame.WORLD
     floor_tukey_c: float | None = None  # None: Huber kernel
     # Landmarks farther than this (horizontally, from the keyframe's body) get no floor
-    # prior (None: no limit). Measured on `paper`, 30 cycles: seed 5 scale 0.976 without
-    # a limit, 0.995 at 0.3 m; but a +5 % biased run 1.020 -> 1.034: no clear default.
-    floor_max_distance_m: float | None = None
+    # prior (None: no limit). Far points in the floor band are often not floor (the
+    # bottom rows of boxes: a point above the floor pulled down along its ray moves
+    # away, so the map grows), and a far floor point's height is poorly triangulated.
+    floor_max_distance_m: float | None = 0.3
     # The floor prior's sigma grows with the point's distance d: hypot(floor_sigma_m,
     # d * floor_angle_sigma_rad). Near the horizon a height is an angle, and depth is
     # convex in it (h / tan(angle)): angular errors push far floor points outwards on
@@ -230,7 +242,9 @@ class Localizer:
         kf = len(self._kf_order)
         self._kfs[kf] = _Keyframe(kf, frame, feats, np.full(len(feats), -1, np.int64), is_init)
         self._kf_order.append(kf)
-        self.smoother.add_keyframe(kf, T_world_body, prior=prior)
+        cfg = self.config
+        self.smoother.add_keyframe(kf, T_world_body, prior=prior, prior_free_level=(
+            cfg.gauge_level_free and cfg.planar_sigma_z_m is not None))
         if not prior and not is_init and self.config.planar_sigma_z_m is not None:
             self.smoother.add_planar_prior(kf, T_world_body, self.config.planar_sigma_z_m,
                                            self.config.planar_sigma_tilt_rad)

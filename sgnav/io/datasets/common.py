@@ -218,9 +218,14 @@ def localization_settings(terrain: str, camera_height_m: float) -> dict[str, Any
     if terrain not in Terrain.ALL:
         raise DatasetError(f"unknown terrain {terrain!r} (known: {', '.join(Terrain.ALL)})")
     if terrain == Terrain.FLAT:
+        # No floor_max_distance_m: without a known head manoeuvre the floor is the run's
+        # only metric scale besides the odometry, and every floor point counts (the
+        # simulator's 0.3 m, 6.7 camera heights, took the sequences of
+        # tests/test_import_datasets.py from 5.1 to 6.4 mm (KITTI layout) and 1.2 to 3.4
+        # mm (TUM)).
         return {"note": "flat floor: planar priors and the world-frame floor prior",
                 "localizer": {"floor_frame": "world", "floor_band_m": 0.09 * h,
-                              "floor_sigma_m": 0.067 * h}}
+                              "floor_sigma_m": 0.067 * h, "floor_max_distance_m": None}}
     if terrain == Terrain.ROAD:
         # A street climbs up to ~1 m per 100 m and banks by a degree or two: per
         # constraint (one frame, ~1 m on KITTI) z is free to ~2 % of the camera height
