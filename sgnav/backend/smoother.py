@@ -131,10 +131,6 @@ class Smoother:
         self._prior_noise = gtsam.noiseModel.Diagonal.Sigmas(
             np.array([c.prior_sigma_rot_rad] * 3 + [c.prior_sigma_trans_m] * 3)
         )
-        # Tangent order (rx, ry, rz, tx, ty, tz): roll, pitch and height 1 rad / 1 m, a
-        # regularizer only.
-        self._level_free_prior_noise = gtsam.noiseModel.Diagonal.Sigmas(
-            np.array([1.0, 1.0, c.prior_sigma_rot_rad] + [c.prior_sigma_trans_m] * 2 + [1.0]))
         self._retired_noise = gtsam.noiseModel.Isotropic.Sigma(3, c.retired_landmark_sigma_m)
         self._isam = self._new_isam()
         self._factors: list[_Factor] = []
@@ -210,12 +206,13 @@ class Smoother:
         return fid
 
     def add_keyframe(self, kf: int, T_world_body_guess: FloatArray, prior: bool = False,
-                     prior_free_level: bool = False) -> None:
+                     prior_level_sigmas: tuple[float, float] | None = None) -> None:
         """A new pose variable X(kf) initialised at ``T_world_body_guess`` (4,4).
 
-        ``prior``: held at the guess (the gauge). ``prior_free_level``: only its x, y and
-        yaw are held; its height, roll and pitch are left to other factors (a floor
-        plane that defines the world's z = 0 measures them).
+        ``prior``: held at the guess (the gauge). ``prior_level_sigmas`` (tilt rad,
+        height m): only its x, y and yaw are held; roll, pitch and height only this
+        loosely (a body standing on the floor that defines the world's z = 0: the planar
+        prior's sigmas), so that the other factors measure them.
         """
         if kf in self._kf_set:
             raise LocalizationError(f"keyframe {kf} exists already")
@@ -224,7 +221,12 @@ class Smoother:
         self.keyframes.append(kf)
         self._kf_set.add(kf)
         if prior:
-            noise = self._level_free_prior_noise if prior_free_level else self._prior_noise
+            noise = self._prior_noise
+            if prior_level_sigmas is not None:
+                tilt, height = prior_level_sigmas
+                c = self.config
+                noise = gtsam.noiseModel.Diagonal.Sigmas(np.array(
+                    [tilt, tilt, c.prior_sigma_rot_rad] + [c.prior_sigma_trans_m] * 2 + [height]))
             self._add(_Factor("prior", gtsam.PriorFactorPose3(X(kf), pose, noise),
                               (X(kf),), kf=kf))
 

@@ -68,8 +68,9 @@ class LocalizerConfig:
     planar_sigma_z_m: float | None = 0.001
     planar_sigma_tilt_rad: float = 0.005
     # With the planar priors on, the world frame is the floor's, and the first keyframe
-    # fixes only x, y and yaw (the gauge); its height and tilt are measured like every
-    # other keyframe's. Holding them at the level guess (False; always so with the planar
+    # fixes only x, y and yaw (the gauge); its height and tilt get the planar prior's
+    # sigmas like every other keyframe's. Holding them at the level guess (False; always
+    # so with the planar
     # priors off) holds the whole map in a frame tilted by the body's actual tilt at the
     # first frame (a few mrad), and the floor factors turn a tilt into a scale error.
     # Measured (`python tools/eval_localization.py --rf-seeds 0-2 --runs <8 field
@@ -243,8 +244,10 @@ class Localizer:
         self._kfs[kf] = _Keyframe(kf, frame, feats, np.full(len(feats), -1, np.int64), is_init)
         self._kf_order.append(kf)
         cfg = self.config
-        self.smoother.add_keyframe(kf, T_world_body, prior=prior, prior_free_level=(
-            cfg.gauge_level_free and cfg.planar_sigma_z_m is not None))
+        level = None
+        if cfg.gauge_level_free and cfg.planar_sigma_z_m is not None:
+            level = (cfg.planar_sigma_tilt_rad, cfg.planar_sigma_z_m)
+        self.smoother.add_keyframe(kf, T_world_body, prior=prior, prior_level_sigmas=level)
         if not prior and not is_init and self.config.planar_sigma_z_m is not None:
             self.smoother.add_planar_prior(kf, T_world_body, self.config.planar_sigma_z_m,
                                            self.config.planar_sigma_tilt_rad)
