@@ -85,11 +85,11 @@ def test_batch_solver_lowers_the_graph_error(paper_run, paper_result, tmp_path):
     lm = run_batch(paper_run, tmp_path / "lm", BatchConfig(solver=Solver.BATCH))
     assert lm["solver"] == "batch"
     info = lm["batch_solver"]
-    assert info["error_round1"] < info["error_start"], info  # 1164.8 -> 1146.4 here
+    assert info["error_round1"] < info["error_start"], info  # 1159.6 -> 1144.0 here
     assert info["error_round2"] <= info["error_round1"], info
-    # Issue 5 asks for LM's ATE <= iSAM2's: not met. Here LM 1.55 mm, iSAM2 1.05 mm;
-    # over 21 runs (tools/eval_localization.py) LM is worse on 14, the sums 68.6 and
-    # 67.0 mm: the graph's optimum is no better than iSAM2's estimate at this level.
+    # Issue 5 asks for LM's ATE <= iSAM2's: not met. Here LM 1.81 mm, iSAM2 1.36 mm;
+    # over 23 runs (tools/eval_localization.py, see README) LM is worse on most: the
+    # graph's optimum is no better than iSAM2's estimate at this level.
     # What is asserted: LM's trajectory stays metric and close to iSAM2's.
     assert lm["ate_rmse_m"] <= 0.001 * lm["path_length_m"], lm
     assert lm["ate_rmse_m"] <= 2.0 * isam["ate_rmse_m"], (lm["ate_rmse_m"], isam["ate_rmse_m"])
@@ -98,8 +98,9 @@ def test_batch_solver_lowers_the_graph_error(paper_run, paper_result, tmp_path):
 def test_rf_camera_noise_does_not_crash(tmp_path, paper_result):
     """The radio link's noise (dropouts, tears, snow, bleed) on three seeds: no crash,
     every frame reported, and the ATE summed over the seeds within 2x the clean runs'.
-    Per seed (mm, clean / rf): 1.05 / 3.95, 2.52 / 1.52, 1.08 / 1.67: seed 0 alone is
-    3.8x (a blank frame 4 right after the manoeuvre, then 36-47 inliers a frame)."""
+    Per seed (mm, clean / rf): 1.36 / 3.47, 2.56 / 1.76, 1.08 / 3.07: seeds 0 and 2 are
+    2.6x and 2.8x (seed 0: a blank frame 4 right after the manoeuvre, then 36-47
+    inliers a frame): the issue's 2x per run is not met; summed 1.7x."""
     _, clean0 = paper_result
     clean, noisy = [clean0["ate_rmse_m"]], []
     for seed in (0, 1, 2):

@@ -75,8 +75,8 @@ class LocalizerConfig:
     # first frame (a few mrad), and the floor factors turn a tilt into a scale error.
     # Measured (`python tools/eval_localization.py --rf-seeds 0-2 --runs <8 field
     # navigation logs>`, 23 runs): ATE summed 192.8 mm with the old settings (this off,
-    # no floor_max_distance_m), Sim(3) scale up to 2.5 % off; 70.2 mm and 1.0 % with
-    # both; either alone is worse than neither (210.8 with this off, 230.0 mm without
+    # no floor_max_distance_m), Sim(3) scale up to 2.5 % off; 75.3 mm and 1.0 % with
+    # both; either alone is worse than neither (210.8 with this off, 230.4 mm without
     # the distance limit): the two biases had cancelled in part.
     gauge_level_free: bool = True
     # Floor prior: new landmarks within floor_band_m of z = 0 get a z-prior.
