@@ -19,6 +19,7 @@ import json
 import logging
 import sys
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 from eval_navigate_field import parse_seeds
@@ -74,8 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     config = BatchConfig(solver=Solver(args.solver))
     overrides = _overrides(args.set)
     if overrides:
-        config = BatchConfig(solver=config.solver, localizer=_updated(
-            config.localizer, overrides, Path("--set"), ""))
+        config = replace(config, localizer=_updated(config.localizer, overrides,
+                                                    Path("--set"), ""))
     rows = []
     for name, run_dir in jobs:
         r = run_batch(run_dir, work / "result", config)

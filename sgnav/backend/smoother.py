@@ -660,15 +660,16 @@ class Smoother:
             for key in self._estimate.keys():
                 if key in graph_keys:
                     _copy_value(self._estimate, values, key)
-            if rnd == 0:
-                info["error_start"] = graph.error(values)
             params = gtsam.LevenbergMarquardtParams()
             params.setMaxIterations(max_iterations)
             try:
-                result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+                optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+                if rnd == 0:
+                    info["error_start"] = optimizer.error()  # evaluated by the constructor
+                result = optimizer.optimize()
             except RuntimeError as err:
                 raise LocalizationError(f"batch optimization failed: {err}") from None
-            info[f"error_round{rnd + 1}"] = graph.error(result)
+            info[f"error_round{rnd + 1}"] = optimizer.error()  # at the result
             estimate = gtsam.Values(self._estimate)
             estimate.update(result)
             self._estimate = estimate

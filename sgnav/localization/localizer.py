@@ -244,8 +244,8 @@ class Localizer:
         self._kfs[kf] = _Keyframe(kf, frame, feats, np.full(len(feats), -1, np.int64), is_init)
         self._kf_order.append(kf)
         cfg = self.config
-        level = None
-        if cfg.gauge_level_free and cfg.planar_sigma_z_m is not None:
+        level = None  # the gauge prior's tilt and height sigmas (see gauge_level_free)
+        if prior and cfg.gauge_level_free and cfg.planar_sigma_z_m is not None:
             level = (cfg.planar_sigma_tilt_rad, cfg.planar_sigma_z_m)
         self.smoother.add_keyframe(kf, T_world_body, prior=prior, prior_level_sigmas=level)
         if not prior and not is_init and self.config.planar_sigma_z_m is not None:
