@@ -124,6 +124,12 @@ class NavigateConfig:
     The whole chosen candidate is checked, not only its part the mask saw free, so
     the classifier's floor marks (no height, no map points) never stop it. Needs
     ``map_obstacles``. On by default.
+    stop_when_tall_blocked, tall_obstacle_rows: the same stop, with the whole chosen
+    candidate checked against the classifier's tall obstacles alone: per image column,
+    the non-ground runs at least ``tall_obstacle_rows`` blocks high or reaching the
+    image's top (``sgnav.plan.segmentation.tall_obstacles_only``). A box the map has no
+    points on (too close, or seen while turning) still stops the robot; the thin bands
+    of floor marks do not.
     kappa_limit_per_m: the planner's and controller's curvature limit (within the
     gait's): the estimator fails on a cycle at the gait's full 4 1/m (11.5 deg per
     cycle; reported). cycle_wall_s: wall-clock wait (s) for a cycle's end beyond its
@@ -138,6 +144,8 @@ class NavigateConfig:
     max_blocked_holds: int = 2
     stop_when_blocked: bool = False
     stop_when_map_blocked: bool = True
+    stop_when_tall_blocked: bool = True
+    tall_obstacle_rows: int = 3
     min_obstacle_blocks: int = 1
     command_mode: CommandMode = CommandMode.GAIT
     shape_frames_per_cycle: int = 24
@@ -302,6 +310,7 @@ class _Online:
         self.map_obstacle_points: list[int] = []  # per planned frame
         self.map_obstacle_pixels: list[int] = []  # free pixels the cue took away
         self.map_cue: NDArray[np.bool_] | None = None  # the last frame's cue alone
+        self.tall_cue: NDArray[np.bool_] | None = None  # its tall obstacles alone
         self.frame_ms: list[float] = []
 
     # -- records ----------------------------------------------------------------------
@@ -431,7 +440,9 @@ class _Online:
         one_cycle_m = self.setup.gait.speed_mps * self.setup.gait.cycle_s
         if (self.config.stop_when_blocked and self.free_ahead_m(step) < one_cycle_m) or (
                 self.config.stop_when_map_blocked and self.map_cue is not None
-                and self.free_ahead_m(step, self.map_cue) < one_cycle_m):
+                and self.free_ahead_m(step, self.map_cue) < one_cycle_m) or (
+                self.config.stop_when_tall_blocked and self.tall_cue is not None
+                and self.free_ahead_m(step, self.tall_cue) < one_cycle_m):
             self.blocked_streak += 1
             return
         self.blocked_streak = 0
@@ -451,7 +462,7 @@ class _Online:
         """The image's traversable mask: the planner's classifier and boundary rule, with
         narrow near-field non-ground runs dropped (``suppress_narrow_obstacles``), then
         the map's obstacle points marked (``map_obstacles``)."""
-        from sgnav.plan.segmentation import blocks_to_mask, boundary_rule
+        from sgnav.plan.segmentation import blocks_to_mask, boundary_rule, tall_obstacles_only
 
         clf = self.planner.classifier
         assert clf is not None
@@ -462,6 +473,9 @@ class _Online:
                                                ground.shape[0] // 2)
         h, w = image.shape[:2]
         mask = blocks_to_mask(boundary_rule(ground), h, w, block_px)
+        if self.config.stop_when_tall_blocked:
+            tall = tall_obstacles_only(ground, self.config.tall_obstacle_rows)
+            self.tall_cue = blocks_to_mask(boundary_rule(tall), h, w, block_px)
         if self.config.map_obstacles.enabled:
             mask = self.mark_map_obstacles(mask, block_px)
         return mask

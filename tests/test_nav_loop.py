@@ -219,6 +219,42 @@ def test_a_dead_end_seen_in_the_map_stops_the_robot_before_the_wall(tmp_path):
     stopped = navigate_sim(scenario, tmp_path / "stop", seed=1, config=config).report
     assert stopped["stop_reason"] == StopReason.BLOCKED.value, stopped
     assert stopped["collisions"] == 0 and stopped["min_clearance_m"] > 0
+    driven = navigate_sim(scenario, tmp_path / "drive", seed=1, config=replace(
+        config, stop_when_map_blocked=False, stop_when_tall_blocked=False)).report
+    assert driven["collisions"] > 0, driven
+
+
+WALL_AHEAD = """
+name: wall_ahead
+description: a wall across the way, too close to turn away from (turn radius 0.33 m)
+texture_seed: 5
+start: {x_m: 0.0, y_m: 0.0, yaw_deg: 0.0}
+goal_x_m: 2.0
+walls:
+  - {x0_m: 0.45, y0_m: -1.5, x1_m: 0.45, y1_m: 1.5, height_m: 0.5}
+boxes: []
+script:
+  - {length_m: 1.0}
+"""
+
+
+@pytest.mark.slow
+def test_a_wall_the_map_does_not_see_stops_the_robot_by_its_tall_obstacles(tmp_path):
+    """With the map cue off, the classifier's tall obstacles (the wall rises to the
+    image's top) stop the robot in front of a wall it cannot turn away from; without
+    that stop it drives into it (measured, seed 1: blocked after 13 cycles at 2.4 cm
+    clearance; without, 4 collisions)."""
+    from dataclasses import replace
+
+    from sgnav.plan.map_obstacles import MapObstacleConfig
+
+    scenario = tmp_path / "wall_ahead.yaml"
+    scenario.write_text(WALL_AHEAD)
+    config = NavigateConfig(max_cycles=40, map_obstacles=MapObstacleConfig(enabled=False),
+                            stop_when_map_blocked=False, stop_when_tall_blocked=True)
+    stopped = navigate_sim(scenario, tmp_path / "stop", seed=1, config=config).report
+    assert stopped["stop_reason"] == StopReason.BLOCKED.value, stopped
+    assert stopped["collisions"] == 0 and stopped["min_clearance_m"] > 0
     driven = navigate_sim(scenario, tmp_path / "drive", seed=1,
-                          config=replace(config, stop_when_map_blocked=False)).report
+                          config=replace(config, stop_when_tall_blocked=False)).report
     assert driven["collisions"] > 0, driven

@@ -17,6 +17,7 @@ from sgnav.plan.segmentation import (
     boundary_rule,
     dct_basis,
     full_block_dct,
+    tall_obstacles_only,
 )
 from tests.plan_helpers import textured_scene
 
@@ -76,6 +77,26 @@ def test_block_labels_half_rule():
     m[40:, 40:59] = True        # block (1,1): 19/40 < 50% -> not ground
     lab = block_labels(m, 40)
     assert lab.tolist() == [[True, False], [True, False]]
+
+
+def test_tall_obstacles_only_keeps_runs_high_enough_or_reaching_the_top():
+    g = np.ones((8, 5), dtype=bool)
+    g[6, 0] = False            # a one-block band with floor above: a floor mark
+    g[4:6, 1] = False          # two blocks: still a mark at min_rows 3
+    g[3:6, 2] = False          # three blocks: an obstacle
+    g[:2, 3] = False           # reaches the top row: the far wall, kept however short
+    g[7, 4] = False            # a mark at the bottom ...
+    g[:4, 4] = False           # ... below a box reaching the top
+    before = g.copy()
+    out = tall_obstacles_only(g, 3)
+    assert np.array_equal(g, before)  # the input is left alone
+    assert out[:, 0].all() and out[:, 1].all()
+    assert not out[3:6, 2].any() and out[6:, 2].all() and out[:3, 2].all()
+    assert not out[:2, 3].any() and out[2:, 3].all()
+    assert out[7, 4] and not out[:4, 4].any() and out[4:7, 4].all()
+    # the boundary rule then stops each column at its first tall run only
+    assert boundary_rule(out).sum(axis=0).tolist() == [8, 8, 2, 6, 4]
+    assert boundary_rule(g).sum(axis=0).tolist() == [1, 2, 2, 6, 0]
 
 
 def test_boundary_rule_per_column_from_the_bottom():

@@ -49,6 +49,10 @@ def register(subparsers: argparse._SubParsersAction, parents: list[argparse.Argu
     p.add_argument("--stop-when-map-blocked", choices=("on", "off"), default="on",
                    help="stand still (then end 'blocked') when the map's obstacle points "
                         "alone block the chosen path within one cycle (default on)")
+    p.add_argument("--stop-when-tall-blocked", choices=("on", "off"), default="on",
+                   help="the same stop when the segmentation's tall obstacles (non-ground "
+                        "runs 3 or more blocks high, or up to the image's top) block it "
+                        "(default on)")
     add_rerun_args(p)
     p.set_defaults(func=run)
 
@@ -70,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     # What both the simulated and the real robot take from the command line.
     common = {"max_cycles": args.max_cycles, "command_mode": CommandMode(args.command),
               "map_obstacles": MapObstacleConfig(enabled=args.map_obstacles == "on"),
-              "stop_when_map_blocked": args.stop_when_map_blocked == "on"}
+              "stop_when_map_blocked": args.stop_when_map_blocked == "on",
+              "stop_when_tall_blocked": args.stop_when_tall_blocked == "on"}
     bridge = bridge_from_args(args)
     show = not args.quiet and sys.stderr.isatty()
     bar = None

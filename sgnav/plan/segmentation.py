@@ -169,6 +169,28 @@ def boundary_rule(block_ground: BoolArray) -> BoolArray:
     return np.flip(np.logical_and.accumulate(np.flip(g, axis=0), axis=0), axis=0)
 
 
+def tall_obstacles_only(block_ground: BoolArray, min_rows: int) -> BoolArray:
+    """Block labels (R, C) with the short non-ground runs relabelled ground: per column,
+    a vertical run of non-ground blocks stays only when it spans at least ``min_rows``
+    rows or reaches the top row. A box or a wall rises in the image from its foot to
+    beyond the horizon; a floor mark seen from a camera a few centimetres above the
+    floor is a thin band with floor beyond it."""
+    g = np.array(block_ground, dtype=bool)
+    R = g.shape[0]
+    for c in range(g.shape[1]):
+        r = R - 1
+        while r >= 0:
+            if g[r, c]:
+                r -= 1
+                continue
+            bottom = r
+            while r >= 0 and not g[r, c]:
+                r -= 1
+            if r >= 0 and bottom - r < min_rows:  # ground above it, and short
+                g[r + 1: bottom + 1, c] = True
+    return g
+
+
 def free_top_rows(free_blocks: BoolArray) -> NDArray[np.int64]:
     """Per block column, the index of the top-most free block row (R when none is free)."""
     R = free_blocks.shape[0]
