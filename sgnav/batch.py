@@ -21,6 +21,7 @@ import numpy as np
 from sgnav.backend.odometry import OdometryNoise
 from sgnav.errors import RunLogError, SgnavError
 from sgnav.frontend.features import OrbConfig, OrbExtractor
+from sgnav.frontend.prefetch import FramesAhead, PrefetchWorker
 from sgnav.io.runlog import RunLog, read_run
 from sgnav.localization.inputs import OdometrySource, frame_inputs
 from sgnav.localization.localizer import Localizer, LocalizerConfig
@@ -50,9 +51,11 @@ class BatchConfig:
     # scale and turn-rate bias). Off overrides what the run's meta.json asks for.
     floor_prior: bool = True
     odometry_calibration: bool = True
-    # Decode and extract the next frame's features in a worker thread while the
-    # estimator works on this one (OpenCV releases the GIL); the results are the same.
-    prefetch: bool = True
+    # Decode and extract the next frames while the estimator works on this one, in a
+    # worker process (or thread, or not ahead: sgnav.frontend.prefetch), up to
+    # prefetch_frames ahead; the results are the same.
+    prefetch: PrefetchWorker = PrefetchWorker.PROCESS
+    prefetch_frames: int = 2
 
 
 ProgressFn = Callable[[Iterable[Any], int], Iterable[Any]]
@@ -222,7 +225,8 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
     iterator: Iterable[Any] = inputs
     if progress is not None:
         iterator = progress(inputs, len(inputs))
-    with _FeaturesAhead(run, extractor, inputs, config.prefetch) as ahead:
+    with FramesAhead(run, extractor, inputs, config.prefetch, config.prefetch_frames,
+                     keep_images=bridge is not None) as ahead:
         for inp in iterator:
             t0 = time.perf_counter()
             frame = ahead.next(inp)
@@ -299,67 +303,6 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
         bridge.close()
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
-
-
-@dataclass
-class _Frame:
-    image: np.ndarray | None
-    features: Any  # Features | None (None: the image was unreadable)
-    error: RunLogError | None
-    extract_ms: float  # decode and feature extraction of this frame
-
-
-class _FeaturesAhead:
-    """Each frame's image and features, decoded and extracted one frame ahead in a
-    worker thread (``prefetch``) or on request. ``next(inp)`` returns the frame of
-    ``inp``; inputs must be asked for in order. An image of the wrong size raises
-    there, as on the main thread."""
-
-    def __init__(self, run: RunLog, extractor: OrbExtractor, inputs: list[Any],
-                 prefetch: bool):
-        self._run = run
-        self._extractor = extractor
-        self._inputs = inputs
-        self._pool = None
-        self._pending: dict[int, Any] = {}
-        self._pos = 0
-        if prefetch:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sgnav-orb")
-
-    def __enter__(self) -> _FeaturesAhead:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._pool is not None:
-            for fut in self._pending.values():
-                fut.cancel()
-            self._pool.shutdown(wait=True)
-
-    def _load(self, inp: Any) -> _Frame:
-        t0 = time.perf_counter()
-        camera = self._run.meta.camera
-        try:
-            image = self._run.load_image(inp.event, grayscale=True)
-        except RunLogError as err:
-            return _Frame(None, None, err, (time.perf_counter() - t0) * 1e3)
-        if image.shape[:2] != (camera.height, camera.width):
-            raise RunLogError(f"image is {image.shape[1]}x{image.shape[0]}, the camera "
-                              f"{camera.width}x{camera.height}", self._run.image_path(inp.event))
-        feats = self._extractor.extract(image)
-        return _Frame(image, feats, None, (time.perf_counter() - t0) * 1e3)
-
-    def next(self, inp: Any) -> _Frame:
-        if self._pool is None:
-            return self._load(inp)
-        i = self._pos
-        self._pos += 1
-        if i not in self._pending:
-            self._pending[i] = self._pool.submit(self._load, inp)
-        if i + 1 < len(self._inputs):
-            self._pending[i + 1] = self._pool.submit(self._load, self._inputs[i + 1])
-        return self._pending.pop(i).result()
 
 
 def write_map(path: Path, points_world: np.ndarray) -> dict[str, int]:

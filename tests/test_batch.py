@@ -12,6 +12,7 @@ import pytest
 
 from sgnav.batch import BatchConfig, Solver, run_batch
 from sgnav.errors import RunLogError
+from sgnav.frontend.prefetch import PrefetchWorker
 from sgnav.io.trajectory_files import read_tum
 from sgnav.localization.inputs import OdometrySource
 from sgnav.sim.rf_noise import CameraNoise
@@ -129,10 +130,12 @@ def test_unreadable_frame_counts_as_lost(short_run, tmp_path):
     assert r["frames"] == 12 + 3
 
 
-def test_prefetch_gives_the_same_results(short_run, tmp_path):
-    """Decoding and extracting one frame ahead in a worker thread changes timings only."""
-    ahead = run_batch(short_run, tmp_path / "ahead", BatchConfig(prefetch=True))
-    serial = run_batch(short_run, tmp_path / "serial", BatchConfig(prefetch=False))
+@pytest.mark.parametrize("worker", [PrefetchWorker.PROCESS, PrefetchWorker.THREAD])
+def test_prefetch_gives_the_same_results(short_run, tmp_path, worker):
+    """Decoding and extracting frames ahead in a worker changes timings only."""
+    ahead = run_batch(short_run, tmp_path / "ahead", BatchConfig(prefetch=worker))
+    serial = run_batch(short_run, tmp_path / "serial",
+                       BatchConfig(prefetch=PrefetchWorker.NONE))
     assert (tmp_path / "ahead" / "trajectory.tum").read_text() == (
         tmp_path / "serial" / "trajectory.tum").read_text()
     for key in ("frames_tracked", "landmarks", "ate_rmse_m", "scale_factor"):
@@ -141,15 +144,51 @@ def test_prefetch_gives_the_same_results(short_run, tmp_path):
     assert ahead["frame_latency_ms"]["median"] > 0
 
 
-@pytest.mark.parametrize("prefetch", [True, False])
-def test_wrong_image_size_is_an_error(short_run, tmp_path, prefetch):
+@pytest.mark.parametrize("worker", list(PrefetchWorker))
+def test_wrong_image_size_is_an_error(short_run, tmp_path, worker):
     import cv2
 
     run = tmp_path / "small"
     shutil.copytree(short_run, run)
     cv2.imwrite(str(run / "frames" / "000006.png"), np.zeros((240, 320), np.uint8))
     with pytest.raises(RunLogError, match="320x240"):
-        run_batch(run, tmp_path / "res", BatchConfig(prefetch=prefetch))
+        run_batch(run, tmp_path / "res", BatchConfig(prefetch=worker))
+
+
+@pytest.mark.parametrize("worker", list(PrefetchWorker))
+def test_frames_ahead_returns_images_features_and_errors_in_order(short_run, tmp_path,
+                                                                 worker):
+    """Each worker gives every frame's features in order (the same keypoints as on the
+    calling thread), an undecodable image as a frame with its error, and the image
+    from a worker process only when asked."""
+    from sgnav.frontend.features import OrbExtractor
+    from sgnav.frontend.prefetch import FramesAhead
+    from sgnav.io.runlog import read_run
+    from sgnav.localization.inputs import frame_inputs
+
+    run_dir = tmp_path / "bad"
+    shutil.copytree(short_run, run_dir)
+    (run_dir / "frames" / "000004.png").write_bytes(b"not a png")
+    run = read_run(run_dir)
+    inputs = frame_inputs(run.events, None)
+    extractor = OrbExtractor(run.meta.camera)
+    for keep in (False, True):
+        with FramesAhead(run, extractor, inputs, worker, ahead=2, keep_images=keep) as ahead:
+            frames = [ahead.next(inp) for inp in inputs]
+        assert len(frames) == len(inputs)
+        for inp, frame in zip(inputs, frames, strict=True):
+            if inp.event["image"].endswith("000004.png"):
+                assert frame.features is None and frame.image is None
+                assert isinstance(frame.error, RunLogError) and "decoded" in str(frame.error)
+                continue
+            assert frame.error is None
+            want = extractor.extract(run.load_image(inp.event, grayscale=True))
+            np.testing.assert_array_equal(frame.features.uv, want.uv)
+            np.testing.assert_array_equal(frame.features.descriptors, want.descriptors)
+            has_image = keep or worker is not PrefetchWorker.PROCESS
+            assert (frame.image is not None) == has_image
+            if has_image:
+                assert frame.image.shape == (run.meta.camera.height, run.meta.camera.width)
 
 
 def test_corrupted_first_frame_still_initializes_from_the_manoeuvre(short_run, tmp_path):

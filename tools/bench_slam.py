@@ -5,8 +5,8 @@
 Generates the run with the simulator (or reuses --run), then measures in this one
 process: (1) the baseline, ORB extraction alone on every frame's decoded image; (2) the
 whole estimator (`run_batch`: decode, ORB, motion-prior tracking, keyframes, iSAM2),
-frame by frame, as `sgnav batch` runs it (the next frame decoded and extracted in a
-worker thread meanwhile); (3) the same with everything on one thread. Reports medians
+frame by frame, as `sgnav batch` runs it (the next frames decoded and extracted in
+a worker process meanwhile); (3) the same with everything on one thread. Reports medians
 and 95th percentiles, and the ratio of the median frame time to the baseline's, so that
 numbers from noisy shared machines stay comparable.
 
@@ -74,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from sgnav.batch import BatchConfig, run_batch
     from sgnav.frontend.features import OrbExtractor
+    from sgnav.frontend.prefetch import PrefetchWorker
     from sgnav.io.runlog import read_run
     from sgnav.sim.run import run_scripted
     from sgnav.sim.scenario import load_scenario
@@ -109,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
               "backend_update": (Smoother, "update")}
     with _StageTimer(stages) as timer:
         report = run_batch(run_dir, work / "result", BatchConfig())
-    serial = run_batch(run_dir, work / "serial", BatchConfig(prefetch=False))
+    serial = run_batch(run_dir, work / "serial", BatchConfig(prefetch=PrefetchWorker.NONE))
     frame_median = report["frame_ms"]["median"]
     out = {
         "frames": report["frames"],
