@@ -155,6 +155,42 @@ def test_wrong_image_size_is_an_error(short_run, tmp_path, worker):
         run_batch(run, tmp_path / "res", BatchConfig(prefetch=worker))
 
 
+def test_a_script_without_a_main_guard_can_run_batch(short_run, tmp_path):
+    """The worker process does not re-import the caller's script (multiprocessing's
+    would: an unguarded script then failed, or ran again in the child)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "quick.py"
+    out = tmp_path / "res"
+    script.write_text("from sgnav.batch import run_batch\n"
+                      f"r = run_batch({str(short_run)!r}, {str(out)!r})\n"
+                      "print('frames', r['frames'])\n")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.count("frames") == 1  # once: the script ran in this process only
+    assert json.loads((out / "report.json").read_text())["frames_tracked"] > 0
+
+
+def test_a_dead_worker_process_is_an_error_not_a_hang(short_run):
+    from sgnav.frontend.features import OrbExtractor
+    from sgnav.frontend.prefetch import FramesAhead
+    from sgnav.io.runlog import read_run
+    from sgnav.localization.inputs import frame_inputs
+
+    run = read_run(short_run)
+    inputs = frame_inputs(run.events, None)
+    with FramesAhead(run, OrbExtractor(run.meta.camera), inputs, PrefetchWorker.PROCESS,
+                     ahead=1) as ahead:
+        assert ahead.next(inputs[0]).features is not None
+        ahead._process._proc.kill()  # as the OOM killer would
+        ahead._process._proc.wait()
+        with pytest.raises(RunLogError, match="worker process"):
+            for inp in inputs[1:]:
+                ahead.next(inp)
+
+
 @pytest.mark.parametrize("worker", list(PrefetchWorker))
 def test_frames_ahead_returns_images_features_and_errors_in_order(short_run, tmp_path,
                                                                  worker):

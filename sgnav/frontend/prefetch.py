@@ -6,15 +6,22 @@ OpenCV calls waits for the GIL, which the estimator holds (iSAM2's update, 12 ms
 time), and the main loop then waited for the worker (4.1 ms a frame, median, on
 tools/bench_slam.py's run, with one or three frames ahead alike). The results are the
 same either way; only the timings differ.
+
+The worker process is ``python -m sgnav.frontend.prefetch``, not a multiprocessing
+child: those re-import the caller's main script, which breaks (or re-runs) a user's
+script that calls ``run_batch`` without an ``if __name__ == "__main__"`` guard. It reads
+one JSON line per job on stdin and answers each, in order, with a JSON header line and
+the arrays in .npy format (no pickle).
 """
 
 from __future__ import annotations
 
+import json
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from enum import Enum
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -36,9 +43,9 @@ class PrefetchWorker(Enum):
 
 @dataclass
 class Frame:
-    """One frame's grayscale image (None when unreadable, or not asked for from a worker
-    process), features (None: unreadable), the error that made it unreadable, and the
-    decode and extraction time (ms)."""
+    """One frame's grayscale image (None when unreadable, or not asked for from the
+    worker process), features (None: unreadable), the error that made it unreadable, and
+    the decode and extraction time (ms)."""
 
     image: np.ndarray | None
     features: Features | None
@@ -48,8 +55,6 @@ class Frame:
 
 @dataclass(frozen=True)
 class _Job:
-    """What a worker needs to load one frame (picklable)."""
-
     path: Path
     events_path: Path
     line: int | None
@@ -72,29 +77,166 @@ def _load(extractor: OrbExtractor, job: _Job, keep_image: bool) -> Frame:
     return Frame(image if keep_image else None, feats, None, (time.perf_counter() - t0) * 1e3)
 
 
-_worker_extractor: OrbExtractor | None = None  # in a worker process: its own extractor
+_FEATURE_ARRAYS = ("uv", "uv_ideal", "descriptors", "octave", "response")
 
 
-def _init_worker(camera: CameraModel, config: OrbConfig) -> None:
-    import signal
-
-    global _worker_extractor
-    # Ctrl-C goes to the whole process group: the parent stops the worker.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _worker_extractor = OrbExtractor(camera, config)
+def _error_fields(err: RunLogError) -> dict[str, Any]:
+    return {"message": err.message, "path": err.path, "line": err.line}
 
 
-def _load_in_worker(job: _Job, keep_image: bool) -> Frame:
-    assert _worker_extractor is not None
-    return _load(_worker_extractor, job, keep_image)
+def _write_frame(out: IO[bytes], frame: Frame) -> None:
+    arrays: dict[str, np.ndarray] = {}
+    if frame.features is not None:
+        arrays = {name: getattr(frame.features, name) for name in _FEATURE_ARRAYS}
+    if frame.image is not None:
+        arrays["image"] = frame.image
+    header: dict[str, Any] = {"status": "frame", "ms": frame.extract_ms, "arrays": list(arrays)}
+    if frame.error is not None:
+        header["error"] = _error_fields(frame.error)
+    out.write((json.dumps(header) + "\n").encode())
+    for a in arrays.values():
+        _write_array(out, a)
+    out.flush()
+
+
+def _write_array(out: IO[bytes], a: np.ndarray) -> None:
+    """One array in .npy format to a pipe (numpy's write_array wants a seekable file)."""
+    a = np.ascontiguousarray(a)
+    np.lib.format.write_array_header_1_0(out, np.lib.format.header_data_from_array_1_0(a))
+    out.write(a.tobytes())
+
+
+def _read_array(stream: IO[bytes]) -> np.ndarray:
+    """One .npy array from a pipe (numpy's read_array wants a seekable file)."""
+    fmt = np.lib.format
+    version = fmt.read_magic(stream)
+    read_header = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+    shape, fortran, dtype = read_header(stream)
+    if dtype.hasobject:
+        raise ValueError("an object array from the feature worker")
+    buf = bytearray(int(np.prod(shape, dtype=np.int64)) * dtype.itemsize)
+    if stream.readinto(buf) != len(buf):
+        raise ValueError("the feature worker's output ends inside an array")
+    return np.frombuffer(buf, dtype=dtype).reshape(shape, order="F" if fortran else "C")
+
+
+def _read_frame(stream: IO[bytes]) -> Frame | RunLogError | None:
+    """The worker's next answer: a frame, the error its job raised, or None at the end
+    of its output."""
+    line = stream.readline()
+    if not line:
+        return None
+    header = json.loads(line)
+    if header["status"] != "frame":
+        e = header["error"]
+        return RunLogError(e["message"], e["path"], e["line"])
+    arrays = {name: _read_array(stream) for name in header["arrays"]}
+    feats = None
+    if "uv" in arrays:
+        feats = Features(*(arrays[name] for name in _FEATURE_ARRAYS))
+    err = header.get("error")
+    error = None if err is None else RunLogError(err["message"], err["path"], err["line"])
+    return Frame(arrays.get("image"), feats, error, float(header["ms"]))
+
+
+def serve(stdin: IO[bytes], stdout: IO[bytes]) -> None:
+    """The worker process: a first line with the camera and ORB settings, then one job
+    per line ({"path", "events", "line", "image"}), until stdin closes."""
+    init = json.loads(stdin.readline())
+    extractor = OrbExtractor(CameraModel.from_dict(init["camera"]), OrbConfig(**init["orb"]))
+    for line in stdin:
+        job = json.loads(line)
+        try:
+            frame = _load(extractor, _Job(Path(job["path"]), Path(job["events"]), job["line"]),
+                          bool(job["image"]))
+        except RunLogError as err:
+            header = {"status": "error", "error": _error_fields(err)}
+        except Exception as err:  # noqa: BLE001 - reported to the caller, which raises
+            header = {"status": "error", "error": {
+                "message": f"feature extraction failed: {type(err).__name__}: {err}",
+                "path": job["path"], "line": None}}
+        else:
+            _write_frame(stdout, frame)
+            continue
+        stdout.write((json.dumps(header) + "\n").encode())
+        stdout.flush()
+
+
+class _WorkerProcess:
+    """``python -m sgnav.frontend.prefetch`` and a thread that reads its answers (so that
+    it never waits on a full pipe while the estimator works)."""
+
+    def __init__(self, camera: CameraModel, config: OrbConfig):
+        import os
+        import queue
+        import subprocess
+        import sys
+        import threading
+
+        import sgnav
+
+        env = dict(os.environ)
+        root = str(Path(sgnav.__file__).resolve().parent.parent)  # sgnav importable there too
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        self._proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, env=env)
+        assert self._proc.stdin is not None and self._proc.stdout is not None
+        self._stdin = self._proc.stdin
+        self._answers: queue.Queue[Frame | RunLogError] = queue.Queue()
+        init = {"camera": camera.to_dict(), "orb": asdict(config)}
+        self._stdin.write((json.dumps(init) + "\n").encode())
+        self._stdin.flush()
+        self._reader = threading.Thread(target=self._read, args=(self._proc.stdout,),
+                                        name="sgnav-orb-reader", daemon=True)
+        self._reader.start()
+
+    def _read(self, stream: IO[bytes]) -> None:
+        while True:
+            try:
+                answer = _read_frame(stream)
+            except (OSError, ValueError) as err:  # a broken pipe, a cut .npy
+                self._answers.put(RunLogError(f"the feature worker process failed: {err}"))
+                return
+            if answer is None:
+                self._answers.put(RunLogError("the feature worker process stopped"))
+                return
+            self._answers.put(answer)
+
+    def submit(self, job: _Job, keep_image: bool) -> None:
+        line = {"path": str(job.path), "events": str(job.events_path), "line": job.line,
+                "image": keep_image}
+        try:
+            self._stdin.write((json.dumps(line) + "\n").encode())
+            self._stdin.flush()
+        except OSError as err:  # it died (a broken pipe)
+            raise RunLogError(f"the feature worker process stopped ({err})") from None
+
+    def result(self) -> Frame:
+        answer = self._answers.get()
+        if isinstance(answer, RunLogError):
+            raise answer
+        return answer
+
+    def close(self) -> None:
+        import subprocess
+
+        try:
+            self._stdin.close()
+        except OSError:
+            pass
+        try:
+            self._proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+        self._reader.join(timeout=10)
 
 
 class FramesAhead:
     """Each frame of ``inputs`` (objects with the frame's ``event``), decoded and
     extracted up to ``ahead`` frames ahead by ``worker``. ``next(inp)`` returns the frame
-    of ``inp``; inputs must be asked for in order. A worker process returns the image
-    only with ``keep_images``. Use as a context manager (the worker is stopped at the
-    end)."""
+    of ``inp``; inputs must be asked for in order. The worker process returns the image
+    only with ``keep_images``. Use as a context manager (the worker stops at the end)."""
 
     def __init__(self, run: RunLog, extractor: OrbExtractor, inputs: list[Any],
                  worker: PrefetchWorker = PrefetchWorker.PROCESS, ahead: int = 2,
@@ -104,29 +246,17 @@ class FramesAhead:
         self._inputs = inputs
         self._ahead = max(1, ahead)
         self._keep_images = keep_images
-        self._pending: dict[int, Any] = {}
         self._pos = 0
+        self._submitted = 0  # inputs handed to the worker so far
+        self._pending: dict[int, Any] = {}  # thread: index -> future
         self._pool: Any = None
-        self._in_process = worker is PrefetchWorker.PROCESS
+        self._process: _WorkerProcess | None = None
         if worker is PrefetchWorker.THREAD:
             from concurrent.futures import ThreadPoolExecutor
 
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sgnav-orb")
-        elif self._in_process:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
-
-            # forkserver: a fresh process forks the workers (this one may have threads,
-            # e.g. OpenCV's pool, which a fork would copy half-held); it imports this
-            # module once, so that a worker starts in milliseconds.
-            methods = multiprocessing.get_all_start_methods()
-            ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods
-                                              else "spawn")
-            if ctx.get_start_method() == "forkserver":
-                ctx.set_forkserver_preload([__name__])
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx,
-                                             initializer=_init_worker,
-                                             initargs=(extractor.camera, extractor.config))
+        elif worker is PrefetchWorker.PROCESS:
+            self._process = _WorkerProcess(extractor.camera, extractor.config)
 
     def __enter__(self) -> FramesAhead:
         return self
@@ -136,23 +266,40 @@ class FramesAhead:
             for fut in self._pending.values():
                 fut.cancel()
             self._pool.shutdown(wait=True)
+        if self._process is not None:
+            self._process.close()
 
     def _job(self, inp: Any) -> _Job:
         run = self._run
         return _Job(run.image_path(inp.event), run.run_dir / EVENTS_FILE, inp.event.line)
 
-    def _submit(self, inp: Any) -> Any:
-        assert self._pool is not None
-        if self._in_process:
-            return self._pool.submit(_load_in_worker, self._job(inp), self._keep_images)
-        return self._pool.submit(_load, self._extractor, self._job(inp), True)
-
     def next(self, inp: Any) -> Frame:
-        if self._pool is None:
-            return _load(self._extractor, self._job(inp), True)
         i = self._pos
         self._pos += 1
-        for j in range(i, min(i + self._ahead + 1, len(self._inputs))):
-            if j not in self._pending:
-                self._pending[j] = self._submit(self._inputs[j])
+        end = min(i + self._ahead + 1, len(self._inputs))
+        if self._process is not None:
+            while self._submitted < end:
+                self._process.submit(self._job(self._inputs[self._submitted]),
+                                     self._keep_images)
+                self._submitted += 1
+            return self._process.result()
+        if self._pool is None:
+            return _load(self._extractor, self._job(inp), True)
+        for j in range(max(i, self._submitted), end):
+            self._pending[j] = self._pool.submit(_load, self._extractor,
+                                                 self._job(self._inputs[j]), True)
+        self._submitted = max(self._submitted, end)
         return self._pending.pop(i).result()
+
+
+if __name__ == "__main__":
+    import os
+    import sys
+
+    # The answers go to the original stdout; anything else printed goes to stderr.
+    answers = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent stops the worker
+    serve(sys.stdin.buffer, answers)
