@@ -23,12 +23,12 @@ FloatArray = NDArray[np.float64]
 class OrbConfig:
     """n_features: per 640x480 image (scaled by area). grid_cols/rows: bucketing grid.
     level_offset: correct OpenCV's half-level-pixel offset of coarse-level keypoints
-    (``level_offset_px``). Off by default: with `sgnav batch` on 20 simulator runs
-    (paper, loop, turns and straight, seeds 0-2; 8 field navigation logs) it lowered the
-    summed ATE by 4.6 %, but was worse on 5 of them (better on 13), and on `paper`
-    seed 0 it lowered the clean run's ATE (2.4 -> 1.9 mm) but hardly the RF run's
-    (4.3 -> 4.2 mm), past twice the clean one. The graph's scale errors (README) are
-    larger than what it changes."""
+    (``level_offset_px``). Off by default. Measured 2026-12-15 with `sgnav batch` (throwaway
+    script over the runs of tools/eval_localization.py plus `paper` seeds 3-9 clean and
+    with rf): summed ATE over 37 runs 116.7 -> 108.2 mm, better on 26; on clean `paper`
+    seeds 0-9 20.1 against 26.7 mm (better on 9 of 10). But the rf runs do not gain
+    (seeds 0-9: 31.6 against 28.0 mm), and on seeds 0-2 the rf runs come out 3.8 times
+    the clean ones summed (1.7 times with it off), against issue 5's "rf <= 2x clean"."""
 
     n_features: int = 1000
     scale_factor: float = 1.2
