@@ -7,7 +7,7 @@ time), and the main loop then waited for the worker (4.1 ms a frame, median, on
 tools/bench_slam.py's run, with one or three frames ahead alike). The results are the
 same either way; only the timings differ.
 
-The worker process is ``python -m sgnav.frontend.prefetch``, not a multiprocessing
+The worker process runs ``worker_main`` in a fresh interpreter, not a multiprocessing
 child: those re-import the caller's main script, which breaks (or re-runs) a user's
 script that calls ``run_batch`` without an ``if __name__ == "__main__"`` guard. It reads
 one JSON line per job on stdin and answers each, in order, with a JSON header line and
@@ -163,11 +163,10 @@ def serve(stdin: IO[bytes], stdout: IO[bytes]) -> None:
 
 
 class _WorkerProcess:
-    """``python -m sgnav.frontend.prefetch`` and a thread that reads its answers (so that
-    it never waits on a full pipe while the estimator works)."""
+    """The worker process (``worker_main``) and a thread that reads its answers (so
+    that it never waits on a full pipe while the estimator works)."""
 
     def __init__(self, camera: CameraModel, config: OrbConfig):
-        import os
         import queue
         import subprocess
         import sys
@@ -175,11 +174,13 @@ class _WorkerProcess:
 
         import sgnav
 
-        env = dict(os.environ)
-        root = str(Path(sgnav.__file__).resolve().parent.parent)  # sgnav importable there too
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-        self._proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE, env=env)
+        # The same interpreter and import path; this sgnav's directory last, for a
+        # source checkout run from elsewhere (last: it shadows nothing).
+        root = str(Path(sgnav.__file__).resolve().parent.parent)
+        code = (f"import sys; sys.path.append({root!r}); "
+                f"from {__name__} import worker_main; worker_main()")
+        self._proc = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE)
         assert self._proc.stdin is not None and self._proc.stdout is not None
         self._stdin = self._proc.stdin
         self._answers: queue.Queue[Frame | RunLogError] = queue.Queue()
@@ -292,14 +293,14 @@ class FramesAhead:
         return self._pending.pop(i).result()
 
 
-if __name__ == "__main__":
+def worker_main() -> None:
+    """The worker process's entry: ``serve`` on stdin and stdout."""
     import os
+    import signal
     import sys
 
     # The answers go to the original stdout; anything else printed goes to stderr.
     answers = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
-    import signal
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent stops the worker
     serve(sys.stdin.buffer, answers)
