@@ -299,6 +299,7 @@ class _Online:
         self.holds = 0
         self.lost_streak = 0
         self.blocked_streak = 0
+        self.blocked_by: list[str] = []  # the stop rules that blocked the last step
         self.blind_cycles = 0
         self.frames_lost = 0
         self.frames_bad = 0
@@ -437,12 +438,8 @@ class _Online:
         if self.bridge is not None:
             self.bridge.log_traversable(step.traversable)
         self.append("control", self.t, **step.control_record(self.cycle))
-        one_cycle_m = self.setup.gait.speed_mps * self.setup.gait.cycle_s
-        if (self.config.stop_when_blocked and self.free_ahead_m(step) < one_cycle_m) or (
-                self.config.stop_when_map_blocked and self.map_cue is not None
-                and self.free_ahead_m(step, self.map_cue) < one_cycle_m) or (
-                self.config.stop_when_tall_blocked and self.tall_cue is not None
-                and self.free_ahead_m(step, self.tall_cue) < one_cycle_m):
+        self.blocked_by = self.blocking_cues(step)
+        if self.blocked_by:
             self.blocked_streak += 1
             return
         self.blocked_streak = 0
@@ -457,6 +454,22 @@ class _Online:
         self.cycle += 1
         self.gait_cycles += 1
         self.take_frame(done.end_time_s, PHASE_GAIT)
+
+    def blocking_cues(self, step: Any) -> list[str]:
+        """The stop rules that block the followed path within one cycle's travel (the
+        robot cannot stop within a cycle): ``mask`` (the whole traversable mask,
+        ``stop_when_blocked``), ``map`` (``stop_when_map_blocked``), ``tall``
+        (``stop_when_tall_blocked``)."""
+        cfg = self.config
+        one_cycle_m = self.setup.gait.speed_mps * self.setup.gait.cycle_s
+        cues = []
+        if cfg.stop_when_blocked and self.free_ahead_m(step) < one_cycle_m:
+            cues.append("mask")
+        for name, on, cue in (("map", cfg.stop_when_map_blocked, self.map_cue),
+                              ("tall", cfg.stop_when_tall_blocked, self.tall_cue)):
+            if on and cue is not None and self.free_ahead_m(step, cue) < one_cycle_m:
+                cues.append(name)
+        return cues
 
     def traversable(self, image: NDArray[np.uint8]) -> NDArray[np.bool_]:
         """The image's traversable mask: the planner's classifier and boundary rule, with
@@ -544,9 +557,9 @@ class _Online:
             self.link.shape(Shape(cycle, first, n, yaw.shape[1], dt,
                                   tuple(map(tuple, yaw[sl])), tuple(map(tuple, pitch[sl]))))
 
-    def hold_step(self, reason: str) -> None:
+    def hold_step(self, reason: str, **fields: Any) -> None:
         self.holds += 1
-        self.append("hold", self.t, cycle=self.cycle, reason=reason)
+        self.append("hold", self.t, cycle=self.cycle, reason=reason, **fields)
         self.head_cycle(0.0, 0.0, PHASE_HOLD)
 
     def run(self) -> StopReason:
@@ -570,7 +583,7 @@ class _Online:
             elif self.blocked_streak:
                 if self.blocked_streak > self.config.max_blocked_holds:
                     return StopReason.BLOCKED
-                self.hold_step("blocked")
+                self.hold_step("blocked", cues=self.blocked_by)
                 if not self.lost_streak:
                     self.gait_step()  # plan again from the new frame
             else:

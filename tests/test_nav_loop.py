@@ -219,6 +219,9 @@ def test_a_dead_end_seen_in_the_map_stops_the_robot_before_the_wall(tmp_path):
     stopped = navigate_sim(scenario, tmp_path / "stop", seed=1, config=config).report
     assert stopped["stop_reason"] == StopReason.BLOCKED.value, stopped
     assert stopped["collisions"] == 0 and stopped["min_clearance_m"] > 0
+    holds = [e for e in read_run(tmp_path / "stop").events
+             if e.kind == "hold" and e["reason"] == "blocked"]
+    assert holds and all("map" in e["cues"] for e in holds), [e.data for e in holds]
     driven = navigate_sim(scenario, tmp_path / "drive", seed=1, config=replace(
         config, stop_when_map_blocked=False, stop_when_tall_blocked=False)).report
     assert driven["collisions"] > 0, driven
@@ -255,6 +258,9 @@ def test_a_wall_the_map_does_not_see_stops_the_robot_by_its_tall_obstacles(tmp_p
     stopped = navigate_sim(scenario, tmp_path / "stop", seed=1, config=config).report
     assert stopped["stop_reason"] == StopReason.BLOCKED.value, stopped
     assert stopped["collisions"] == 0 and stopped["min_clearance_m"] > 0
+    holds = [e for e in read_run(tmp_path / "stop").events
+             if e.kind == "hold" and e["reason"] == "blocked"]
+    assert holds and all(e["cues"] == ["tall"] for e in holds)
     driven = navigate_sim(scenario, tmp_path / "drive", seed=1,
                           config=replace(config, stop_when_tall_blocked=False)).report
     assert driven["collisions"] > 0, driven
