@@ -99,14 +99,13 @@ def main(argv: list[str] | None = None) -> int:
         decode_ms.append((t1 - t0) * 1e3)
         orb_ms.append((t2 - t1) * 1e3)
     from sgnav.backend.smoother import Smoother
-    from sgnav.io.runlog import RunLog
     from sgnav.localization.localizer import Localizer
 
-    # Per frame, every frame one call: decode, extract, process (the estimator). Per
-    # keyframe: the keyframe's landmarks (matching, triangulation, factors) and the
-    # back-end update (iSAM2, estimate refresh, outlier check).
-    stages = {"decode": (RunLog, "load_image"), "extract": (OrbExtractor, "extract"),
-              "process": (Localizer, "process"), "keyframe": (Localizer, "_make_keyframe"),
+    # Timed in this process: per frame, process (the estimator); per keyframe, the
+    # keyframe's landmarks (matching, triangulation, factors) and the back-end update
+    # (iSAM2, estimate refresh, outlier check). Decoding and extraction run in the
+    # worker process (their cost alone: decode_ms and baseline_orb_ms above).
+    stages = {"process": (Localizer, "process"), "keyframe": (Localizer, "_make_keyframe"),
               "backend_update": (Smoother, "update")}
     with _StageTimer(stages) as timer:
         report = run_batch(run_dir, work / "result", BatchConfig())
