@@ -474,7 +474,9 @@ class _Online:
     def traversable(self, image: NDArray[np.uint8]) -> NDArray[np.bool_]:
         """The image's traversable mask: the planner's classifier and boundary rule, with
         narrow near-field non-ground runs dropped (``suppress_narrow_obstacles``), then
-        the map's obstacle points marked (``map_obstacles``)."""
+        the map's obstacle points marked (``map_obstacles``). Keeps the cues of the stop
+        rules: ``map_cue`` (``mark_map_obstacles``) and ``tall_cue``, the same
+        classification with only its tall obstacles (``tall_obstacles_only``)."""
         from sgnav.plan.segmentation import blocks_to_mask, boundary_rule, tall_obstacles_only
 
         clf = self.planner.classifier
