@@ -191,6 +191,18 @@ def test_a_dead_worker_process_is_an_error_not_a_hang(short_run):
                 ahead.next(inp)
 
 
+def test_no_worker_process_falls_back_to_a_thread(short_run, tmp_path, monkeypatch):
+    import subprocess
+
+    def refuse(*args, **kwargs):
+        raise OSError("Resource temporarily unavailable")
+
+    monkeypatch.setattr(subprocess, "Popen", refuse)
+    ahead = run_batch(short_run, tmp_path / "ahead", BatchConfig(prefetch=PrefetchWorker.PROCESS))
+    serial = run_batch(short_run, tmp_path / "serial", BatchConfig(prefetch=PrefetchWorker.NONE))
+    assert ahead["ate_rmse_m"] == serial["ate_rmse_m"]
+
+
 @pytest.mark.parametrize("worker", list(PrefetchWorker))
 def test_frames_ahead_returns_images_features_and_errors_in_order(short_run, tmp_path,
                                                                  worker):

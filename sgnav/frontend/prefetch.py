@@ -17,6 +17,7 @@ the arrays in .npy format (no pickle).
 from __future__ import annotations
 
 import json
+import logging
 import time
 from dataclasses import asdict, dataclass
 from enum import Enum
@@ -29,6 +30,8 @@ from sgnav.camera import CameraModel
 from sgnav.errors import RunLogError
 from sgnav.frontend.features import Features, OrbConfig, OrbExtractor
 from sgnav.io.runlog import EVENTS_FILE, RunLog, load_image_file
+
+log = logging.getLogger(__name__)
 
 
 class PrefetchWorker(Enum):
@@ -252,12 +255,16 @@ class FramesAhead:
         self._pending: dict[int, Any] = {}  # thread: index -> future
         self._pool: Any = None
         self._process: _WorkerProcess | None = None
+        if worker is PrefetchWorker.PROCESS:
+            try:
+                self._process = _WorkerProcess(extractor.camera, extractor.config)
+            except OSError as err:  # no process to be had (limits): a thread will do
+                log.warning("no feature worker process (%s); using a thread", err)
+                worker = PrefetchWorker.THREAD
         if worker is PrefetchWorker.THREAD:
             from concurrent.futures import ThreadPoolExecutor
 
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sgnav-orb")
-        elif worker is PrefetchWorker.PROCESS:
-            self._process = _WorkerProcess(extractor.camera, extractor.config)
 
     def __enter__(self) -> FramesAhead:
         return self
