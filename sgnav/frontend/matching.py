@@ -36,13 +36,16 @@ def guided_match(pred_uv: FloatArray, radius_px: FloatArray, query_desc: NDArray
     """
     if pred_uv.shape[0] == 0 or kp_uv.shape[0] == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    tree = cKDTree(kp_uv)
     r_max = float(np.max(radius_px))
-    cand = tree.query_ball_point(pred_uv, r=r_max)
-    q_idx = np.repeat(np.arange(pred_uv.shape[0]), [len(c) for c in cand])
-    if q_idx.size == 0:
+    # Every (query, keypoint) pair within r_max, as arrays (half the time of per-query
+    # lists from query_ball_point), in query then keypoint order as those lists were.
+    near = cKDTree(pred_uv).sparse_distance_matrix(cKDTree(kp_uv), r_max,
+                                                    output_type="ndarray")
+    if near.size == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    k_idx = np.concatenate([np.asarray(c, dtype=np.int64) for c in cand])
+    order = np.lexsort((near["j"], near["i"]))
+    q_idx = near["i"][order].astype(np.int64)
+    k_idx = near["j"][order].astype(np.int64)
     d_px = np.linalg.norm(kp_uv[k_idx] - pred_uv[q_idx], axis=1)
     inside = d_px <= radius_px[q_idx]
     q_idx, k_idx = q_idx[inside], k_idx[inside]
