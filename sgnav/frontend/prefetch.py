@@ -87,6 +87,17 @@ def _error_fields(err: RunLogError) -> dict[str, Any]:
     return {"message": err.message, "path": err.path, "line": err.line}
 
 
+def _error_from(fields: dict[str, Any]) -> RunLogError:
+    return RunLogError(fields["message"], fields["path"], fields["line"])
+
+
+def _write_line(out: IO[bytes], record: dict[str, Any], flush: bool = True) -> None:
+    """One JSON record and its newline (the protocol's framing of headers and jobs)."""
+    out.write((json.dumps(record) + "\n").encode())
+    if flush:
+        out.flush()
+
+
 def _write_frame(out: IO[bytes], frame: Frame) -> None:
     arrays: dict[str, np.ndarray] = {}
     if frame.features is not None:
@@ -96,7 +107,7 @@ def _write_frame(out: IO[bytes], frame: Frame) -> None:
     header: dict[str, Any] = {"status": "frame", "ms": frame.extract_ms, "arrays": list(arrays)}
     if frame.error is not None:
         header["error"] = _error_fields(frame.error)
-    out.write((json.dumps(header) + "\n").encode())
+    _write_line(out, header, flush=False)
     for a in arrays.values():
         _write_array(out, a)
     out.flush()
@@ -131,14 +142,12 @@ def _read_frame(stream: IO[bytes]) -> Frame | RunLogError | None:
         return None
     header = json.loads(line)
     if header["status"] != "frame":
-        e = header["error"]
-        return RunLogError(e["message"], e["path"], e["line"])
+        return _error_from(header["error"])
     arrays = {name: _read_array(stream) for name in header["arrays"]}
     feats = None
     if "uv" in arrays:
         feats = Features(*(arrays[name] for name in _FEATURE_ARRAYS))
-    err = header.get("error")
-    error = None if err is None else RunLogError(err["message"], err["path"], err["line"])
+    error = _error_from(header["error"]) if "error" in header else None
     return Frame(arrays.get("image"), feats, error, float(header["ms"]))
 
 
@@ -161,8 +170,7 @@ def serve(stdin: IO[bytes], stdout: IO[bytes]) -> None:
         else:
             _write_frame(stdout, frame)
             continue
-        stdout.write((json.dumps(header) + "\n").encode())
-        stdout.flush()
+        _write_line(stdout, header)
 
 
 class _WorkerProcess:
@@ -188,8 +196,7 @@ class _WorkerProcess:
         self._stdin = self._proc.stdin
         self._answers: queue.Queue[Frame | RunLogError] = queue.Queue()
         init = {"camera": camera.to_dict(), "orb": asdict(config)}
-        self._stdin.write((json.dumps(init) + "\n").encode())
-        self._stdin.flush()
+        _write_line(self._stdin, init)
         self._reader = threading.Thread(target=self._read, args=(self._proc.stdout,),
                                         name="sgnav-orb-reader", daemon=True)
         self._reader.start()
@@ -210,8 +217,7 @@ class _WorkerProcess:
         line = {"path": str(job.path), "events": str(job.events_path), "line": job.line,
                 "image": keep_image}
         try:
-            self._stdin.write((json.dumps(line) + "\n").encode())
-            self._stdin.flush()
+            _write_line(self._stdin, line)
         except OSError as err:  # it died (a broken pipe)
             raise RunLogError(f"the feature worker process stopped ({err})") from None
 
