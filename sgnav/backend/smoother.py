@@ -71,7 +71,8 @@ class BackendConfig:
     prior_sigma_trans_m: float = 1e-4
     retired_landmark_sigma_m: float = 10.0
     check_window_keyframes: int = 8  # keyframes whose factors are checked after update
-    ordering_window_keyframes: int = 8  # recent poses kept at the top of the Bayes tree
+    # recent poses kept at the top of the Bayes tree (see Smoother._ordering_groups)
+    ordering_window_keyframes: int = 12
     # After an update, the estimate is refreshed for the variables of the last
     # estimate_window_keyframes keyframes only (their poses, landmarks, odometry
     # calibration), and in full every full_estimate_every updates and before any
@@ -431,6 +432,11 @@ class Smoother:
         the previous block join the recent poses: each ties a block's 20 poses together,
         and left free they dragged old poses into every update (on that run: update
         median 128 -> 45 ms, p95 503 -> 202 ms, ATE 20.9 -> 17.0 mm, same machine load).
+        The window should hold a landmark's whole track: on that run a track spans 4
+        keyframes (median), 12 at the 95th percentile and at most 14; with 8 keyframes
+        14 % of the tracks reached below the top, and the update median was 26-32 ms
+        against 18-22 with 12 (three alternating runs of the benchmark each; ATE of the
+        runs of tools/eval_localization.py unchanged: 46.5 against 47.0 mm summed).
         """
         new = {key for key in p.values.keys() if key >> _CHR_SHIFT == _X_CHR}
         recent = [kf for kf in self.keyframes[-(self.config.ordering_window_keyframes
