@@ -118,13 +118,34 @@ class _Keyframe:
     is_init: bool
 
 
-@dataclass
-class _Landmark:
-    descriptor: NDArray[np.uint8]
-    last_kf: int
-    visible: int = 0
-    found: int = 0
-    culled: bool = False
+class _LandmarkTable:
+    """The front end's record of each landmark, by landmark id (0, 1, ...): its
+    descriptor (32 bytes, from the keyframe that created it), how often it was
+    predicted in view and how often found there, whether it is culled. Arrays, so
+    that a frame's bookkeeping over its local map is a few vectorised calls."""
+
+    def __init__(self) -> None:
+        self.size = 0
+        self.descriptor = np.zeros((0, 32), np.uint8)
+        self.visible = np.zeros(0, np.int64)
+        self.found = np.zeros(0, np.int64)
+        self.culled = np.zeros(0, bool)
+
+    def add(self, first: int, descriptors: NDArray[np.uint8]) -> None:
+        """Landmarks ``first`` .. ``first + len(descriptors) - 1``, in order."""
+        n = first + descriptors.shape[0]
+        if n > self.descriptor.shape[0]:
+            m = max(n, 2 * self.descriptor.shape[0], 1024)
+            grow = m - self.descriptor.shape[0]
+            self.descriptor = np.concatenate([self.descriptor, np.zeros((grow, 32), np.uint8)])
+            self.visible = np.concatenate([self.visible, np.zeros(grow, np.int64)])
+            self.found = np.concatenate([self.found, np.zeros(grow, np.int64)])
+            self.culled = np.concatenate([self.culled, np.zeros(grow, bool)])
+        self.descriptor[first:n] = descriptors
+        self.size = max(self.size, n)
+
+    def __contains__(self, lm: int) -> bool:
+        return 0 <= lm < self.size
 
 
 @dataclass
@@ -164,7 +185,7 @@ class Localizer:
         self.smoother = Smoother(self.K, self.T_body_cam, self.config.backend)
         self._kfs: dict[int, _Keyframe] = {}
         self._kf_order: list[int] = []
-        self._lms: dict[int, _Landmark] = {}
+        self._lms = _LandmarkTable()
         self._next_lm = 0
         # The last nominal (non-manoeuvre) body pose estimate and its keyframe.
         self._last_body: FloatArray | None = None
@@ -419,8 +440,7 @@ class Localizer:
         # The set's own order is kept: the matcher breaks ties by position.
         order = np.fromiter(ids, dtype=np.int64, count=len(ids))
         order = order[self.smoother.have_landmarks(order)]
-        lms = self._lms
-        return [i for i in order.tolist() if not lms[i].culled]
+        return order[~self._lms.culled[order]].tolist()
 
     def _track(self, inp: FrameInput, feats: Features) -> FrameResult:
         cfg = self.config
@@ -443,10 +463,10 @@ class Localizer:
             vis = (z > 0.02) & (uv_pred[:, 0] > -20) & (uv_pred[:, 0] < self.camera.width + 20) \
                 & (uv_pred[:, 1] > -20) & (uv_pred[:, 1] < self.camera.height + 20)
             vis_idx = np.nonzero(vis)[0]
-            for i in vis_idx:
-                self._lms[ids[i]].visible += 1
+            ids_arr = np.asarray(ids, dtype=np.int64)
+            self._lms.visible[ids_arr[vis_idx]] += 1  # the local map's ids are distinct
             radii = search_radii(self.K, z[vis_idx], cov_pred, cfg.prior, widen)
-            desc = np.array([self._lms[ids[i]].descriptor for i in vis_idx]).reshape(-1, 32)
+            desc = self._lms.descriptor[ids_arr[vis_idx]]
             q, k = guided_match(uv_pred[vis_idx], radii, desc, feats.uv_ideal,
                                 feats.descriptors, cfg.max_match_distance)
             n_matches = int(q.size)
@@ -462,11 +482,10 @@ class Localizer:
                     tracked = True
                     T_est = T_ref
                     inlier_kp = k[inl]
-                    inlier_lm = np.array([ids[i] for i in lm_sel[inl]], dtype=np.int64)
+                    inlier_lm = ids_arr[lm_sel[inl]]
         if not tracked:
             return self._lost(inp, feats, T_est, cov_pred, n_matches, inliers)
-        for lm in inlier_lm:
-            self._lms[int(lm)].found += 1
+        np.add.at(self._lms.found, inlier_lm, 1)
         self._lost_streak = 0
         self._velocity_T = np.linalg.inv(self._last_body) @ T_est
         self._last_body = T_est
@@ -547,7 +566,6 @@ class Localizer:
         rec = self._kfs[kf]
         for kp, lm in zip(inlier_kp, inlier_lm, strict=True):
             rec.lm_of_kp[kp] = lm
-            self._lms[int(lm)].last_kf = kf
             self.smoother.add_observation(int(lm), kf, feats.uv_ideal[kp], feats.octave[kp])
         # new landmarks against the previous keyframes
         for other in reversed(self._kf_order[-1 - cfg.triangulate_with:-1]):
@@ -603,11 +621,10 @@ class Localizer:
 
     def _cull(self) -> None:
         cfg = self.config
-        for lm_id in self._local_map():
-            lm = self._lms[lm_id]
-            rarely_found = lm.found < cfg.cull_min_found_ratio * lm.visible
-            if lm.visible >= cfg.cull_min_visible and rarely_found:
-                lm.culled = True
+        ids = np.asarray(self._local_map(), dtype=np.int64)
+        visible, found = self._lms.visible[ids], self._lms.found[ids]
+        rarely_found = found < cfg.cull_min_found_ratio * visible
+        self._lms.culled[ids[(visible >= cfg.cull_min_visible) & rarely_found]] = True
 
     # -- landmarks -----------------------------------------------------------------------
     def _triangulate_pair(self, a: _Keyframe, T_a: FloatArray, b: _Keyframe, T_b: FloatArray,
@@ -645,15 +662,16 @@ class Localizer:
                               b.features.uv_ideal[kb], cfg.triangulation)
         good = np.nonzero(ok)[0]
         ka, kb, pts = ka[good], kb[good], pts[good]
-        lms = np.arange(self._next_lm, self._next_lm + good.size, dtype=np.int64)
+        first = self._next_lm
+        lms = np.arange(first, first + good.size, dtype=np.int64)
         self._next_lm += good.size
         a.lm_of_kp[ka] = lms
         b.lm_of_kp[kb] = lms
         fa, fb = a.features, b.features
+        self._lms.add(first, fb.descriptors[kb])
         floor_sigma = self._floor_sigmas(pts, T_b) if cfg.floor_prior else None
         for i, (lm, x, y) in enumerate(zip(lms.tolist(), ka.tolist(), kb.tolist(),
                                            strict=True)):
-            self._lms[lm] = _Landmark(fb.descriptors[y].copy(), b.kf)
             self.smoother.add_landmark(lm, pts[i], [(a.kf, fa.uv_ideal[x], fa.octave[x]),
                                                     (b.kf, fb.uv_ideal[y], fb.octave[y])])
             if floor_sigma is not None and floor_sigma[i] > 0:
@@ -684,8 +702,8 @@ class Localizer:
     def _match_existing_into(self, kf: int, T_world_body: FloatArray) -> int:
         """Observe already-mapped landmarks in keyframe ``kf`` (pose known)."""
         rec = self._kfs[kf]
-        ids = [i for i in self.smoother.landmarks if i in self._lms
-               and i not in set(rec.lm_of_kp[rec.lm_of_kp >= 0].tolist())]
+        seen = set(rec.lm_of_kp[rec.lm_of_kp >= 0].tolist())
+        ids = [i for i in self.smoother.landmarks if i in self._lms and i not in seen]
         if not ids:
             return 0
         P = self.smoother.landmark_positions(ids)
@@ -697,7 +715,7 @@ class Localizer:
             return 0
         free = rec.lm_of_kp < 0
         kp_idx = np.nonzero(free)[0]
-        desc = np.array([self._lms[ids[i]].descriptor for i in idx]).reshape(-1, 32)
+        desc = self._lms.descriptor[np.asarray(ids, dtype=np.int64)[idx]]
         q, k = guided_match(uv[idx], np.full(idx.size, 6.0), desc, rec.features.uv_ideal[kp_idx],
                             rec.features.descriptors[kp_idx], 50)
         for qi, ki in zip(q, k, strict=True):
