@@ -8,6 +8,7 @@ import pytest
 from gtsam.symbol_shorthand import X
 
 from sgnav.backend.odometry import (
+    DIRECTION_FLOOR,
     OdometryNoise,
     Segment,
     between_covariance,
@@ -56,6 +57,36 @@ def test_compose_covariance_matches_monte_carlo():
     for i in range(3):
         assert cov[i, i] == pytest.approx(mc[i, i], rel=0.12)
     assert cov[0, 1] == pytest.approx(mc[0, 1], abs=0.15 * np.sqrt(mc[0, 0] * mc[1, 1]))
+
+
+def test_between_covariance_floors_hold_in_every_direction():
+    """One constant command has two noise sources for x, y and yaw: a singular
+    covariance. With its diagonal above the floors (large noise fractions), the
+    direction without noise must still get DIRECTION_FLOOR of the floors, or GTSAM
+    inverts a singular matrix (found on a field log with 10 % speed and 20 % turn-rate
+    fractions)."""
+    noise = OdometryNoise(speed_std_mps=0.0, yaw_rate_std_rps=0.0, speed_frac_std=0.1,
+                          yaw_rate_frac_std=0.2)
+    _, cov3 = compose_segments([Segment(0.02, 0.3, 2.5)], noise)
+    floor = np.array([noise.min_sigma_xy_m, noise.min_sigma_xy_m, noise.min_sigma_yaw_rad])
+    assert np.all(np.diag(cov3) > floor**2)  # the diagonal floors would not bind
+    assert np.linalg.eigvalsh(cov3 / np.outer(floor, floor)).min() < 1e-6  # singular
+    cov6 = between_covariance(cov3, noise)
+    planar = cov6[np.ix_([3, 4, 2], [3, 4, 2])]
+    least = np.linalg.eigvalsh(planar / np.outer(floor, floor)).min()
+    assert least == pytest.approx(DIRECTION_FLOOR**2, rel=1e-6)
+    assert np.linalg.eigvalsh(planar - cov3).min() >= -1e-15  # never less than stated
+    R = gtsam.noiseModel.Gaussian.Covariance(cov6).R()
+    # information no larger than the direction floor allows
+    assert np.linalg.svd(R, compute_uv=False).max() <= 1.0 / (DIRECTION_FLOOR * floor.min()
+                                                              ) * (1 + 1e-6)
+    # a well-conditioned covariance is left as it was (only its diagonal floored)
+    well = np.array([[4e-6, 1e-6, 0.0], [1e-6, 4e-6, 2e-6], [0.0, 2e-6, 1e-5]])
+    assert np.array_equal(between_covariance(well, noise)[np.ix_([3, 4, 2], [3, 4, 2])], well)
+    # a diagonal covariance gets the plain floors, as before
+    d = between_covariance(np.diag([1e-8, 4e-6, 1e-7]), noise)
+    assert np.allclose(np.diag(d)[[3, 4, 2]], [noise.min_sigma_xy_m**2, 4e-6,
+                                               noise.min_sigma_yaw_rad**2], rtol=1e-9)
 
 
 def test_odometry_factor_zero_at_truth_and_jacobians_numerical():

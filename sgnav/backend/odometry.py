@@ -44,6 +44,11 @@ class OdometryNoise:
     min_sigma_yaw_rad: float = 2e-3
 
 
+# The least sigma of a planar odometry covariance in any direction, as a fraction of
+# the per-axis floors (see between_covariance).
+DIRECTION_FLOOR = 0.1
+
+
 def compose_segments(segments: list[Segment], noise: OdometryNoise
                      ) -> tuple[FloatArray, FloatArray]:
     """(T_b0_b1 (4,4), cov (3,3) of (x, y, yaw) in the *end* frame, GTSAM's local
@@ -65,13 +70,29 @@ def compose_segments(segments: list[Segment], noise: OdometryNoise
 
 
 def between_covariance(cov_xy_yaw: FloatArray, noise: OdometryNoise) -> FloatArray:
-    """6x6 covariance in Pose3 tangent order (rx, ry, rz, tx, ty, tz) of a planar motion."""
+    """6x6 covariance in Pose3 tangent order (rx, ry, rz, tx, ty, tz) of a planar motion.
+
+    The planar floors (``min_sigma_xy_m``, ``min_sigma_yaw_rad``) bound the diagonal,
+    and every direction of (x, y, yaw) gets at least ``DIRECTION_FLOOR`` of them: one
+    constant command has two noise sources (speed, turn rate) for three coordinates, so
+    its covariance is singular (the no-sideways-slip constraint), and the diagonal floors
+    alone left that direction without noise whenever the diagonal sat above them: GTSAM
+    inverted it into an information of 1e20 and iSAM2 failed (`sgnav batch` of a field
+    log with 10 % speed and 20 % turn-rate noise fractions). The constraint itself is
+    real: holding that direction at the whole floors made an imported KITTI-layout run
+    (one command per frame) 5.5 -> 7.5 mm; at a tenth of them, runs with the default
+    noise are unchanged (there the least variance in any direction was 0.23-0.9 times
+    the floors')."""
     cov = np.zeros((6, 6))
     idx = [3, 4, 2]  # x, y, yaw -> tx, ty, rz
+    floor = np.array([noise.min_sigma_xy_m, noise.min_sigma_xy_m, noise.min_sigma_yaw_rad])
     c = cov_xy_yaw.copy()
-    c[0, 0] = max(c[0, 0], noise.min_sigma_xy_m**2)
-    c[1, 1] = max(c[1, 1], noise.min_sigma_xy_m**2)
-    c[2, 2] = max(c[2, 2], noise.min_sigma_yaw_rad**2)
+    for i in range(3):
+        c[i, i] = max(c[i, i], floor[i] ** 2)
+    scale = np.outer(floor, floor)
+    w, V = np.linalg.eigh(c / scale)  # variances in units of the floors'
+    if w.min() < DIRECTION_FLOOR**2:
+        c = (V * np.maximum(w, DIRECTION_FLOOR**2)) @ V.T * scale
     for i, a in enumerate(idx):
         for j, b in enumerate(idx):
             cov[a, b] = c[i, j]
