@@ -131,9 +131,10 @@ class _LandmarkTable:
         self.found = np.zeros(0, np.int64)
         self.culled = np.zeros(0, bool)
 
-    def add(self, first: int, descriptors: NDArray[np.uint8]) -> None:
-        """Landmarks ``first`` .. ``first + len(descriptors) - 1``, in order."""
-        n = first + descriptors.shape[0]
+    def add(self, descriptors: NDArray[np.uint8]) -> int:
+        """New landmarks with these descriptors (N,32); returns the first one's id (the
+        others follow in order)."""
+        first, n = self.size, self.size + descriptors.shape[0]
         if n > self.descriptor.shape[0]:
             m = max(n, 2 * self.descriptor.shape[0], 1024)
             grow = m - self.descriptor.shape[0]
@@ -142,7 +143,8 @@ class _LandmarkTable:
             self.found = np.concatenate([self.found, np.zeros(grow, np.int64)])
             self.culled = np.concatenate([self.culled, np.zeros(grow, bool)])
         self.descriptor[first:n] = descriptors
-        self.size = max(self.size, n)
+        self.size = n
+        return first
 
     def __contains__(self, lm: int) -> bool:
         return 0 <= lm < self.size
@@ -186,7 +188,6 @@ class Localizer:
         self._kfs: dict[int, _Keyframe] = {}
         self._kf_order: list[int] = []
         self._lms = _LandmarkTable()
-        self._next_lm = 0
         # The last nominal (non-manoeuvre) body pose estimate and its keyframe.
         self._last_body: FloatArray | None = None
         self._last_body_cov = np.zeros((3, 3))
@@ -245,9 +246,9 @@ class Localizer:
         counts (N,)) of the landmarks the last ``local_map_keyframes`` keyframes observe
         (not culled). Cheap, unlike ``map_points``: it forces no full estimate refresh;
         these landmarks are within the window the back end refreshes after every update."""
-        ids = sorted(self._local_map())
-        return (np.array(ids, dtype=np.int64), self.smoother.landmark_positions(ids),
-                self.smoother.observation_counts(ids))
+        ids = np.sort(self._local_map())
+        return (ids, self.smoother.landmark_positions(ids),
+                self.smoother.observation_counts(ids.tolist()))
 
     @property
     def keyframe_count(self) -> int:
@@ -431,7 +432,9 @@ class Localizer:
             cov = np.diag([(0.5 * step + 0.005) ** 2] * 2 + [np.deg2rad(3.0) ** 2])
         return self._last_body @ T_rel, cov + self._last_body_cov
 
-    def _local_map(self) -> list[int]:
+    def _local_map(self) -> NDArray[np.int64]:
+        """Ids (N,) of the landmarks the last ``local_map_keyframes`` keyframes observe
+        that are in the graph and not culled."""
         recent = self._kf_order[-self.config.local_map_keyframes:]
         ids: set[int] = set()
         for kf in recent:
@@ -440,7 +443,7 @@ class Localizer:
         # The set's own order is kept: the matcher breaks ties by position.
         order = np.fromiter(ids, dtype=np.int64, count=len(ids))
         order = order[self.smoother.have_landmarks(order)]
-        return order[~self._lms.culled[order]].tolist()
+        return order[~self._lms.culled[order]]
 
     def _track(self, inp: FrameInput, feats: Features) -> FrameResult:
         cfg = self.config
@@ -456,17 +459,16 @@ class Localizer:
         T_est = T_pred
         inlier_kp = np.zeros(0, np.int64)
         inlier_lm = np.zeros(0, np.int64)
-        if ids and len(feats):
+        if ids.size and len(feats):
             P = self.smoother.landmark_positions(ids)
             T_cam_world = self.T_cam_body @ np.linalg.inv(T_pred)
             uv_pred, z = project(self.K, T_cam_world, P)
             vis = (z > 0.02) & (uv_pred[:, 0] > -20) & (uv_pred[:, 0] < self.camera.width + 20) \
                 & (uv_pred[:, 1] > -20) & (uv_pred[:, 1] < self.camera.height + 20)
             vis_idx = np.nonzero(vis)[0]
-            ids_arr = np.asarray(ids, dtype=np.int64)
-            self._lms.visible[ids_arr[vis_idx]] += 1  # the local map's ids are distinct
+            self._lms.visible[ids[vis_idx]] += 1  # the local map's ids are distinct
             radii = search_radii(self.K, z[vis_idx], cov_pred, cfg.prior, widen)
-            desc = self._lms.descriptor[ids_arr[vis_idx]]
+            desc = self._lms.descriptor[ids[vis_idx]]
             q, k = guided_match(uv_pred[vis_idx], radii, desc, feats.uv_ideal,
                                 feats.descriptors, cfg.max_match_distance)
             n_matches = int(q.size)
@@ -482,7 +484,7 @@ class Localizer:
                     tracked = True
                     T_est = T_ref
                     inlier_kp = k[inl]
-                    inlier_lm = ids_arr[lm_sel[inl]]
+                    inlier_lm = ids[lm_sel[inl]]
         if not tracked:
             return self._lost(inp, feats, T_est, cov_pred, n_matches, inliers)
         np.add.at(self._lms.found, inlier_lm, 1)
@@ -621,7 +623,7 @@ class Localizer:
 
     def _cull(self) -> None:
         cfg = self.config
-        ids = np.asarray(self._local_map(), dtype=np.int64)
+        ids = self._local_map()
         visible, found = self._lms.visible[ids], self._lms.found[ids]
         rarely_found = found < cfg.cull_min_found_ratio * visible
         self._lms.culled[ids[(visible >= cfg.cull_min_visible) & rarely_found]] = True
@@ -662,13 +664,11 @@ class Localizer:
                               b.features.uv_ideal[kb], cfg.triangulation)
         good = np.nonzero(ok)[0]
         ka, kb, pts = ka[good], kb[good], pts[good]
-        first = self._next_lm
+        fa, fb = a.features, b.features
+        first = self._lms.add(fb.descriptors[kb])
         lms = np.arange(first, first + good.size, dtype=np.int64)
-        self._next_lm += good.size
         a.lm_of_kp[ka] = lms
         b.lm_of_kp[kb] = lms
-        fa, fb = a.features, b.features
-        self._lms.add(first, fb.descriptors[kb])
         floor_sigma = self._floor_sigmas(pts, T_b) if cfg.floor_prior else None
         for i, (lm, x, y) in enumerate(zip(lms.tolist(), ka.tolist(), kb.tolist(),
                                            strict=True)):
