@@ -8,8 +8,11 @@ Simulates each scenario and seed (whole scripted runs; kept in --work and reused
 `paper` with `--camera-noise rf` for --rf-seeds, adds any run logs given with --runs
 (for instance the field navigation logs of `tools/eval_navigate_field.py --out`), and
 runs the estimator on each. `--set KEY=VALUE` changes a `LocalizerConfig` field (dotted
-for nested ones, the value as JSON), the way to compare a setting against the default
-on the same runs.
+for nested ones, the value as JSON; `batch.KEY` a `BatchConfig` field, `batch.orb.KEY`
+an `OrbConfig` one), the way to compare a setting against the default on the same runs.
+A run's ATE at the millimetre level is largely its own draw: a setting that helps on
+one set of runs should also be tried on others (`--seeds 3-5 --rf-seeds 3-5` and other
+field logs).
 """
 
 from __future__ import annotations
@@ -74,9 +77,12 @@ def main(argv: list[str] | None = None) -> int:
 
     config = BatchConfig(solver=Solver(args.solver))
     overrides = _overrides(args.set)
-    if overrides:
-        config = replace(config, localizer=_updated(config.localizer, overrides,
+    localizer = {k: v for k, v in overrides.items() if k != "batch"}
+    if localizer:
+        config = replace(config, localizer=_updated(config.localizer, localizer,
                                                     Path("--set"), ""))
+    if "batch" in overrides:
+        config = _updated(config, overrides["batch"], Path("--set"), "batch.")
     rows = []
     for name, run_dir in jobs:
         r = run_batch(run_dir, work / "result", config)
