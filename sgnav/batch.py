@@ -47,6 +47,14 @@ class BatchConfig:
     odometry_speed_frac_std: float = 0.05
     odometry_yaw_rate_frac_std: float = 0.1
     odometry_yaw_rate_std_rps: float = 0.01
+    # How far the camera's pose in the body frame scatters from one capture to the next
+    # (the head at the gait phase of least motion; rad and m, per axis): the gait
+    # odometry relates body poses, the estimator's keyframe poses are the camera's
+    # through a fixed T_body_cam, so each gait-odometry between-factor also carries twice
+    # this scatter (odometry.between_covariance). The simulator's truth model uses these
+    # values; on a robot, the spread of the camera pose at capture over a gait sweep.
+    capture_jitter_rot_rad: float = 0.002
+    capture_jitter_trans_m: float = 0.0005
     # Ablations: the floor prior on landmarks, and the odometry self-calibration (speed
     # scale and turn-rate bias). Off overrides what the run's meta.json asks for.
     floor_prior: bool = True
@@ -167,6 +175,8 @@ def odometry_noise(run: RunLog, gait: GaitMap | None, config: BatchConfig,
             yaw_rate_std_rps=max(gait.residual_std_rps, 1e-4),
             speed_frac_std=config.odometry_speed_frac_std,
             yaw_rate_frac_std=config.odometry_yaw_rate_frac_std,
+            capture_jitter_rot_rad=config.capture_jitter_rot_rad,
+            capture_jitter_trans_m=config.capture_jitter_trans_m,
         )
     return OdometryNoise(speed_std_mps=0.0, yaw_rate_std_rps=config.odometry_yaw_rate_std_rps,
                          speed_frac_std=config.odometry_speed_frac_std,

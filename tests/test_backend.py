@@ -89,6 +89,47 @@ def test_between_covariance_floors_hold_in_every_direction():
                                                noise.min_sigma_yaw_rad**2], rtol=1e-9)
 
 
+def test_between_covariance_covers_the_capture_jitter():
+    """The relative pose of two keyframes as the camera sees it (true body poses, the
+    simulator's head with its capture jitter, through the fixed T_body_cam) must lie
+    within the between-factor's covariance in every direction: the whitened error's
+    largest variance near 1. Without the jitter term the factor is overconfident (its
+    yaw and sideways variances about three times too small)."""
+    from sgnav.robot.gait_map import default_gait
+    from sgnav.sim.motion import HeadCamera, SnakeBody, TruthModel, draw_true_gait
+    from sgnav.sim.run import default_camera
+
+    gait = default_gait()
+    truth = TruthModel(speed_scale_sigma=0.0, turn_scale_sigma=0.0, turn_bias_sigma_rps=0.0)
+    rng = np.random.default_rng(7)
+    true_gait = draw_true_gait(truth, gait, rng)
+    head = HeadCamera(truth, gait, default_camera()[1], rng)
+    T_cam_body = np.linalg.inv(head.T_body_cam)
+    for kappa in (0.0, 2.5):
+        body = SnakeBody(gait, true_gait, rng)
+        seen = []
+        for _ in range(1500):
+            body.reset(0.0, 0.0, 0.0)
+            X_a = head.T_world_cam(body.state.T_world_body) @ T_cam_body
+            body.step(kappa)
+            X_b = head.T_world_cam(body.state.T_world_body) @ T_cam_body
+            seen.append(np.linalg.inv(X_a) @ X_b)
+        largest = {}
+        for jitter in (True, False):
+            noise = OdometryNoise(
+                speed_std_mps=gait.speed_std_mps, yaw_rate_std_rps=gait.residual_std_rps,
+                capture_jitter_rot_rad=truth.jitter_rot_rad if jitter else 0.0,
+                capture_jitter_trans_m=truth.jitter_trans_m if jitter else 0.0)
+            segment = Segment(gait.speed_mps, float(gait.omega_from_kappa(kappa)), gait.cycle_s)
+            T_rel, cov3 = compose_segments([segment], noise)
+            W = np.linalg.inv(np.linalg.cholesky(between_covariance(cov3, noise)))
+            odo = gtsam.Pose3(T_rel)
+            E = np.array([W @ gtsam.Pose3.Logmap(odo.between(gtsam.Pose3(T))) for T in seen])
+            largest[jitter] = np.linalg.eigvalsh(E.T @ E / len(E)).max()
+        assert 0.8 < largest[True] < 1.3, (kappa, largest)
+        assert largest[False] > 2.0, (kappa, largest)
+
+
 def test_odometry_factor_zero_at_truth_and_jacobians_numerical():
     segs = [Segment(0.02, 0.05, 2.5), Segment(0.02, -0.02, 2.5)]
     T_rel, cov = compose_segments(segs, NOISE)

@@ -234,7 +234,7 @@ texture_seed: 5
 start: {x_m: 0.0, y_m: 0.0, yaw_deg: 0.0}
 goal_x_m: 2.0
 walls:
-  - {x0_m: 0.45, y0_m: -1.5, x1_m: 0.45, y1_m: 1.5, height_m: 0.5}
+  - {x0_m: 0.37, y0_m: -1.5, x1_m: 0.37, y1_m: 1.5, height_m: 0.5}
 boxes: []
 script:
   - {length_m: 1.0}
@@ -245,8 +245,11 @@ script:
 def test_a_wall_the_map_does_not_see_stops_the_robot_by_its_tall_obstacles(tmp_path):
     """With the map cue off, the classifier's tall obstacles (the wall rises to the
     image's top) stop the robot in front of a wall it cannot turn away from; without
-    that stop it drives into it (measured, seed 1: blocked after 13 cycles at 2.4 cm
-    clearance; without, 4 collisions)."""
+    that stop it drives into it (measured, seed 1: blocked after 10 cycles at 2.8 cm
+    clearance; without, 4 collisions). The wall was at 0.45 m until 2026-12-17: the
+    head's outer corner sweeps about 0.36 m ahead in a quarter turn, so the robot could
+    turn away there, and with the odometry's capture-jitter term it did (no collision,
+    40 cycles along the wall)."""
     from dataclasses import replace
 
     from sgnav.plan.map_obstacles import MapObstacleConfig

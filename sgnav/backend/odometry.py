@@ -32,7 +32,9 @@ class Segment:
 class OdometryNoise:
     """Noise of the odometry: per-segment spreads of speed (m/s, plus a fraction of the
     speed) and turn rate (rad/s), as GAIT.yaml's speed_std_mps and residual_std_rps;
-    out-of-plane sigmas per constraint (m, rad); floors on the planar sigmas (m, rad)."""
+    out-of-plane sigmas per constraint (m, rad); floors on the planar sigmas (m, rad);
+    the scatter of the camera's pose in the body frame from one capture to the next
+    (rad, m, per axis; see between_covariance)."""
 
     speed_std_mps: float
     yaw_rate_std_rps: float
@@ -42,6 +44,8 @@ class OdometryNoise:
     sigma_roll_pitch_rad: float = 0.005
     min_sigma_xy_m: float = 5e-4
     min_sigma_yaw_rad: float = 2e-3
+    capture_jitter_rot_rad: float = 0.0
+    capture_jitter_trans_m: float = 0.0
 
 
 # The least sigma of a planar odometry covariance in any direction, as a fraction of
@@ -82,7 +86,14 @@ def between_covariance(cov_xy_yaw: FloatArray, noise: OdometryNoise) -> FloatArr
     real: holding that direction at the whole floors made an imported KITTI-layout run
     (one command per frame) 5.5 -> 7.5 mm; at a tenth of them, runs with the default
     noise are unchanged (there the least variance in any direction was 0.23-0.9 times
-    the floors')."""
+    the floors').
+
+    The keyframe poses are the camera's through a fixed ``T_body_cam``, so the relative
+    pose that vision sees between two keyframes also carries the capture jitter of both
+    frames (``capture_jitter_rot_rad``, ``capture_jitter_trans_m``): twice its variance
+    is added on every axis (isotropic in the body frame; the camera's lever arm and the
+    step between the frames mix rotation into translation by under 0.1 mm, left out;
+    consecutive factors share a frame's jitter and are still treated as independent)."""
     cov = np.zeros((6, 6))
     idx = [3, 4, 2]  # x, y, yaw -> tx, ty, rz
     floor = np.array([noise.min_sigma_xy_m, noise.min_sigma_xy_m, noise.min_sigma_yaw_rad])
@@ -98,4 +109,6 @@ def between_covariance(cov_xy_yaw: FloatArray, noise: OdometryNoise) -> FloatArr
             cov[a, b] = c[i, j]
     cov[0, 0] = cov[1, 1] = noise.sigma_roll_pitch_rad**2
     cov[5, 5] = noise.sigma_z_m**2
+    jitter = np.repeat([noise.capture_jitter_rot_rad, noise.capture_jitter_trans_m], 3)
+    cov[np.diag_indices(6)] += 2.0 * jitter**2
     return cov
