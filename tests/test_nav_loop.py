@@ -130,6 +130,9 @@ def test_missed_acks_retry_then_halt(tmp_path):
 
 
 def test_sigint_halts_the_robot_and_ends_cleanly(tmp_path):
+    # what was installed before (Python's default, or SIG_IGN in a shell's background job)
+    before = signal.getsignal(signal.SIGINT)
+
     def on_cycle(done, total):
         if done == 2:
             os.kill(os.getpid(), signal.SIGINT)
@@ -140,7 +143,7 @@ def test_sigint_halts_the_robot_and_ends_cleanly(tmp_path):
     assert result.report["gait_cycles"] == 2
     assert MsgType.HALT in robot.received_types() and robot.halted
     assert result.report["halt_acknowledged"] is True
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) is before  # restored
 
 
 @pytest.mark.slow
