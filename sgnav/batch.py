@@ -158,19 +158,13 @@ def matched_to_orb(cfg: LocalizerConfig, orb: OrbConfig) -> LocalizerConfig:
 
 def odometry_noise(run: RunLog, gait: GaitMap | None, config: BatchConfig,
                    stated: dict[str, Any] | None = None) -> OdometryNoise:
-    """Odometry noise: the gait map's per-cycle spreads plus fractional terms for what a
-    linear gait map does not model (surface-dependent speed, turn-rate gain); or, for
-    external odometry records, what the run states (``localization.odometry_noise`` in
-    meta.json, OdometryNoise's fields), else the configured fractions."""
-    if stated is not None:
-
-        base = OdometryNoise(speed_std_mps=0.0,
-                             yaw_rate_std_rps=config.odometry_yaw_rate_std_rps,
-                             speed_frac_std=config.odometry_speed_frac_std,
-                             yaw_rate_frac_std=config.odometry_yaw_rate_frac_std)
-        return _updated(base, stated, run.run_dir / "meta.json", "localization.odometry_noise.")
+    """Odometry noise: for gait odometry, the gait map's per-cycle spreads plus
+    fractional terms for what a linear gait map does not model (surface-dependent
+    speed, turn-rate gain) and the camera's capture jitter; for external odometry
+    records, the configured fractions. What the run states (``localization.
+    odometry_noise`` in meta.json, OdometryNoise's fields) replaces those fields."""
     if gait is not None and not run.of_kind("odometry"):
-        return OdometryNoise(
+        base = OdometryNoise(
             speed_std_mps=gait.speed_std_mps,
             yaw_rate_std_rps=max(gait.residual_std_rps, 1e-4),
             speed_frac_std=config.odometry_speed_frac_std,
@@ -178,9 +172,14 @@ def odometry_noise(run: RunLog, gait: GaitMap | None, config: BatchConfig,
             capture_jitter_rot_rad=config.capture_jitter_rot_rad,
             capture_jitter_trans_m=config.capture_jitter_trans_m,
         )
-    return OdometryNoise(speed_std_mps=0.0, yaw_rate_std_rps=config.odometry_yaw_rate_std_rps,
-                         speed_frac_std=config.odometry_speed_frac_std,
-                         yaw_rate_frac_std=config.odometry_yaw_rate_frac_std)
+    else:
+        base = OdometryNoise(speed_std_mps=0.0,
+                             yaw_rate_std_rps=config.odometry_yaw_rate_std_rps,
+                             speed_frac_std=config.odometry_speed_frac_std,
+                             yaw_rate_frac_std=config.odometry_yaw_rate_frac_std)
+    if stated is None:
+        return base
+    return _updated(base, stated, run.run_dir / "meta.json", "localization.odometry_noise.")
 
 
 def _percentiles(values: list[float]) -> dict[str, float]:

@@ -278,3 +278,24 @@ def test_batch_rerun_recording(short_run, tmp_path):
     assert rows["world/map"] >= 1
     assert rows["world/trajectory/estimated"] >= 1
     assert rows["world/trajectory/truth"] >= 1
+
+
+def test_a_run_states_odometry_noise_over_the_gait_maps(short_run):
+    """Gait odometry's noise is the gait map's spreads and the capture jitter; what a
+    run's meta.json states (localization.odometry_noise) replaces only those fields."""
+    from dataclasses import replace
+
+    from sgnav.batch import odometry_noise
+    from sgnav.io.runlog import read_run
+    from sgnav.robot.gait_map import gait_from_dict
+
+    run = read_run(short_run)
+    gait = gait_from_dict(run.meta.gait)
+    config = BatchConfig()
+    default = odometry_noise(run, gait, config)
+    assert default.speed_std_mps == gait.speed_std_mps
+    assert default.capture_jitter_trans_m == config.capture_jitter_trans_m > 0
+    stated = odometry_noise(run, gait, config, {"capture_jitter_trans_m": 0.001})
+    assert stated == replace(default, capture_jitter_trans_m=0.001)
+    with pytest.raises(RunLogError, match="capture_jitter"):
+        odometry_noise(run, gait, config, {"capture_jitter": 0.001})
