@@ -11,7 +11,7 @@ import json
 import logging
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -73,7 +73,7 @@ def _updated(instance: Any, mapping: dict[str, Any], where: Path, prefix: str) -
     """``instance`` (a frozen dataclass) with the fields named in ``mapping`` replaced
     (nested dataclasses field by field); unknown keys and bad values are errors naming
     the key and the file."""
-    from dataclasses import fields, is_dataclass, replace
+    from dataclasses import fields, is_dataclass
 
     from sgnav.io.config import dataclass_from_mapping
 
@@ -111,8 +111,6 @@ def run_localization(run: RunLog, config: BatchConfig) -> tuple[LocalizerConfig,
     ``meta.json`` states for its source under ``localization.localizer`` (an importer's
     out-of-plane sigmas, floor band, depth limits), then the ablation switches. Also
     returns ``localization.odometry_noise`` (OdometryNoise fields) if stated."""
-    from dataclasses import replace
-
     loc = run.meta.extra.get("localization")
     where = run.run_dir / "meta.json"
     cfg = config.localizer
@@ -149,8 +147,6 @@ def run_localization(run: RunLog, config: BatchConfig) -> tuple[LocalizerConfig,
 def matched_to_orb(cfg: LocalizerConfig, orb: OrbConfig) -> LocalizerConfig:
     """``cfg`` with the back end's per-level pixel sigma growing by the ORB pyramid's own
     scale factor (unless level weighting is off)."""
-    from dataclasses import replace
-
     if cfg.backend.level_sigma_factor is None:
         return cfg
     return replace(cfg, backend=replace(cfg.backend, level_sigma_factor=orb.scale_factor))
@@ -163,20 +159,14 @@ def odometry_noise(run: RunLog, gait: GaitMap | None, config: BatchConfig,
     speed, turn-rate gain) and the camera's capture jitter; for external odometry
     records, the configured fractions. What the run states (``localization.
     odometry_noise`` in meta.json, OdometryNoise's fields) replaces those fields."""
+    base = OdometryNoise(speed_std_mps=0.0, yaw_rate_std_rps=config.odometry_yaw_rate_std_rps,
+                         speed_frac_std=config.odometry_speed_frac_std,
+                         yaw_rate_frac_std=config.odometry_yaw_rate_frac_std)
     if gait is not None and not run.of_kind("odometry"):
-        base = OdometryNoise(
-            speed_std_mps=gait.speed_std_mps,
-            yaw_rate_std_rps=max(gait.residual_std_rps, 1e-4),
-            speed_frac_std=config.odometry_speed_frac_std,
-            yaw_rate_frac_std=config.odometry_yaw_rate_frac_std,
-            capture_jitter_rot_rad=config.capture_jitter_rot_rad,
-            capture_jitter_trans_m=config.capture_jitter_trans_m,
-        )
-    else:
-        base = OdometryNoise(speed_std_mps=0.0,
-                             yaw_rate_std_rps=config.odometry_yaw_rate_std_rps,
-                             speed_frac_std=config.odometry_speed_frac_std,
-                             yaw_rate_frac_std=config.odometry_yaw_rate_frac_std)
+        base = replace(base, speed_std_mps=gait.speed_std_mps,
+                       yaw_rate_std_rps=max(gait.residual_std_rps, 1e-4),
+                       capture_jitter_rot_rad=config.capture_jitter_rot_rad,
+                       capture_jitter_trans_m=config.capture_jitter_trans_m)
     if stated is None:
         return base
     return _updated(base, stated, run.run_dir / "meta.json", "localization.odometry_noise.")
