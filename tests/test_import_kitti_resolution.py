@@ -60,6 +60,8 @@ def test_kitti_size_road_run_beats_dead_reckoning_and_essential_vo(kitti_res_run
     run = read_run(kitti_res_run)
     assert (run.meta.camera.width, run.meta.camera.height) == (1226, 370)
     assert run.meta.extra["localization"]["localizer"]["floor_frame"] == "keyframe"
+    # imports keep the 1 px pixel sigma (sgnav.io.datasets.common.IMPORT_PIXEL_SIGMA_PX)
+    assert run.meta.extra["localization"]["localizer"]["backend"] == {"pixel_sigma_px": 1.0}
     r = run_batch(kitti_res_run, tmp_path / "res", BatchConfig())
     assert r["init"] == "two_view"
     assert r["frames_tracked"] >= 0.95 * r["frames"], r

@@ -35,7 +35,18 @@ FloatArray = NDArray[np.float64]
 class BackendConfig:
     """Back-end settings. Pixels are undistorted pixels of the front end."""
 
-    pixel_sigma_px: float = 1.0
+    # 2 px, not the keypoints' own scatter (0.4 px RMS at the true poses in the
+    # simulator): the factors count a landmark's observations as independent, which
+    # they may not be (the same corner on the same texture erring alike from frame to
+    # frame; not measured). At 1 px the graph weighed vision against the odometry and
+    # the floor so that its optimum lay further from the truth than iSAM2's partial
+    # solution (LM worse on 18 of 22 field logs; iSAM2 relinearizing every variable at
+    # every update worse too; docs/localization.md). Summed ATE of
+    # tools/eval_localization.py, 1 px -> 2 px: 156.6 -> 148.2 mm over 52 runs (the 23
+    # of earlier sessions and 29 others), 84.1 -> 78.9 over 33 runs not used to choose
+    # it (simulator seeds 6-8, 18 field logs); --solver batch 143.4 over the 52, now
+    # below iSAM2's. The Huber threshold (huber_k sigmas) widens with it.
+    pixel_sigma_px: float = 2.0
     # A keypoint found at pyramid level o is located to pixel_sigma_px * f**o (ORB's
     # scale factor f): coarser levels carry less information, as in ORB-SLAM.
     # None: every observation gets pixel_sigma_px.

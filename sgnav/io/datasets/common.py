@@ -211,12 +211,27 @@ class Terrain:
     ALL = (FLAT, ROAD, FREE)
 
 
+# The back end's pixel sigma for imported sequences: 1 px, the default before 2 px was
+# chosen on the robot's own runs (sgnav.backend.smoother.BackendConfig). Without a known
+# head manoeuvre and planar priors the map's metric scale comes from the floor points'
+# rays (or the odometry alone), that is from the projections; at 2 px the odometry's
+# bias took over: the KITTI-size run of tests/test_import_kitti_resolution.py (4 %
+# speed bias) 17.1 mm ATE at 1 px, 25.8 at 1.5 px, 30.8 at 2 px (scale 0.980, 0.970,
+# 0.965).
+IMPORT_PIXEL_SIGMA_PX = 1.0
+
+
 def localization_settings(terrain: str, camera_height_m: float) -> dict[str, Any]:
     """meta.json ``localization`` for a terrain, lengths scaled by the camera height
     (so a snake-sized copy of a road gets the same settings in body heights)."""
-    h = float(camera_height_m)
     if terrain not in Terrain.ALL:
         raise DatasetError(f"unknown terrain {terrain!r} (known: {', '.join(Terrain.ALL)})")
+    settings = _terrain_settings(terrain, float(camera_height_m))
+    settings["localizer"]["backend"] = {"pixel_sigma_px": IMPORT_PIXEL_SIGMA_PX}
+    return settings
+
+
+def _terrain_settings(terrain: str, h: float) -> dict[str, Any]:
     if terrain == Terrain.FLAT:
         # No floor_max_distance_m: without a known head manoeuvre the floor is the run's
         # only metric scale besides the odometry, and every floor point counts (the
