@@ -35,13 +35,15 @@ FloatArray = NDArray[np.float64]
 class BackendConfig:
     """Back-end settings. Pixels are undistorted pixels of the front end."""
 
-    # 2 px, not the keypoints' own scatter (0.4 px RMS at the true poses in the
-    # simulator): the factors count a landmark's observations as independent, which
-    # they may not be (the same corner on the same texture erring alike from frame to
-    # frame; not measured). At 1 px the graph weighed vision against the odometry and
-    # the floor so that its optimum lay further from the truth than iSAM2's partial
-    # solution (LM worse on 18 of 22 field logs; iSAM2 relinearizing every variable at
-    # every update worse too; docs/localization.md). Summed ATE of
+    # 2 px: a weighting of vision against the odometry and the floor, not the
+    # keypoints' scatter (0.5 px RMS per axis about a landmark refitted at the true
+    # poses in the simulator). At 1 px the graph's optimum lay further from the truth
+    # than iSAM2's partial solution (LM worse on 18 of 22 field logs; iSAM2
+    # relinearizing every variable at every update worse too; docs/localization.md).
+    # The observations of a track are counted as independent and are nearly so: lag-1
+    # correlation of those residuals -0.11 to -0.13 against -0.18 to -0.21 for
+    # independent noise on the same tracks (paper and turns seed 0, field seed 102), too
+    # little to account for the factor of two. Summed ATE of
     # tools/eval_localization.py, 1 px -> 2 px: 156.6 -> 148.2 mm over 52 runs (the 23
     # of earlier sessions and 29 others), 84.1 -> 78.9 over 33 runs not used to choose
     # it (simulator seeds 6-8, 18 field logs); --solver batch 143.4 over the 52, now
