@@ -88,10 +88,10 @@ def test_batch_solver_lowers_the_graph_error(paper_run, paper_result, tmp_path):
     info = lm["batch_solver"]
     assert info["error_round1"] < info["error_start"], info  # 1159.6 -> 1144.0 here
     assert info["error_round2"] <= info["error_round1"], info
-    # Issue 5 asks for LM's ATE <= iSAM2's: not met. Here LM 1.81 mm, iSAM2 1.36 mm;
-    # over 23 runs (tools/eval_localization.py, see README) LM is worse on most: the
-    # graph's optimum is no better than iSAM2's estimate at this level.
-    # What is asserted: LM's trajectory stays metric and close to iSAM2's.
+    # Issue 5 asks for LM's ATE <= iSAM2's. Here LM 1.06 mm, iSAM2 1.12 mm (2 px pixel
+    # sigma; at 1 px 1.81 against 1.36); over the 52 runs of tools/eval_localization.py
+    # (docs/localization.md, "Batch and iSAM2") LM is better in sum but per run either
+    # may win, so what is asserted: LM's trajectory stays metric and close to iSAM2's.
     assert lm["ate_rmse_m"] <= 0.001 * lm["path_length_m"], lm
     assert lm["ate_rmse_m"] <= 2.0 * isam["ate_rmse_m"], (lm["ate_rmse_m"], isam["ate_rmse_m"])
 
@@ -99,9 +99,9 @@ def test_batch_solver_lowers_the_graph_error(paper_run, paper_result, tmp_path):
 def test_rf_camera_noise_does_not_crash(tmp_path, paper_result):
     """The radio link's noise (dropouts, tears, snow, bleed) on three seeds: no crash,
     every frame reported, and the ATE summed over the seeds within 2x the clean runs'.
-    Per seed (mm, clean / rf): 1.36 / 3.47, 2.56 / 1.76, 1.08 / 3.07: seeds 0 and 2 are
-    2.6x and 2.8x (seed 0: a blank frame 4 right after the manoeuvre, then 36-47
-    inliers a frame): the issue's 2x per run is not met; summed 1.7x."""
+    Per seed (mm, clean / rf, 2 px pixel sigma): 1.12 / 1.63, 1.05 / 2.08, 1.57 / 2.91:
+    1.5x, 2.0x, 1.9x (seeds 3-8: 1.1x, 4.0x, 0.8x, 1.5x, 0.8x, 2.0x), summed 1.8x. At
+    1 px seed 0 was 2.6x (a blank frame 4 right after the manoeuvre, torn first frames)."""
     _, clean0 = paper_result
     clean, noisy = [clean0["ate_rmse_m"]], []
     for seed in (0, 1, 2):
