@@ -95,6 +95,8 @@ def test_between_covariance_covers_the_capture_jitter():
     within the between-factor's covariance in every direction: the whitened error's
     largest variance near 1. Without the jitter term the factor is overconfident (its
     yaw and sideways variances about three times too small)."""
+    from dataclasses import replace
+
     from sgnav.robot.gait_map import default_gait
     from sgnav.sim.motion import HeadCamera, SnakeBody, TruthModel, draw_true_gait
     from sgnav.sim.run import default_camera
@@ -114,17 +116,19 @@ def test_between_covariance_covers_the_capture_jitter():
             body.step(kappa)
             X_b = head.T_world_cam(body.state.T_world_body) @ T_cam_body
             seen.append(np.linalg.inv(X_a) @ X_b)
+        noise = OdometryNoise(speed_std_mps=gait.speed_std_mps,
+                              yaw_rate_std_rps=gait.residual_std_rps)
+        segment = Segment(gait.speed_mps, float(gait.omega_from_kappa(kappa)), gait.cycle_s)
+        T_rel, cov3 = compose_segments([segment], noise)  # the jitter is not the gait's
+        odo = gtsam.Pose3(T_rel)
+        errors = np.array([gtsam.Pose3.Logmap(odo.between(gtsam.Pose3(T))) for T in seen])
         largest = {}
         for jitter in (True, False):
-            noise = OdometryNoise(
-                speed_std_mps=gait.speed_std_mps, yaw_rate_std_rps=gait.residual_std_rps,
-                capture_jitter_rot_rad=truth.jitter_rot_rad if jitter else 0.0,
+            with_jitter = replace(
+                noise, capture_jitter_rot_rad=truth.jitter_rot_rad if jitter else 0.0,
                 capture_jitter_trans_m=truth.jitter_trans_m if jitter else 0.0)
-            segment = Segment(gait.speed_mps, float(gait.omega_from_kappa(kappa)), gait.cycle_s)
-            T_rel, cov3 = compose_segments([segment], noise)
-            W = np.linalg.inv(np.linalg.cholesky(between_covariance(cov3, noise)))
-            odo = gtsam.Pose3(T_rel)
-            E = np.array([W @ gtsam.Pose3.Logmap(odo.between(gtsam.Pose3(T))) for T in seen])
+            W = np.linalg.inv(np.linalg.cholesky(between_covariance(cov3, with_jitter)))
+            E = errors @ W.T
             largest[jitter] = np.linalg.eigvalsh(E.T @ E / len(E)).max()
         assert 0.8 < largest[True] < 1.3, (kappa, largest)
         assert largest[False] > 2.0, (kappa, largest)
