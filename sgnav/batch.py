@@ -216,6 +216,7 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
     latency_ms: list[float] = []
     update_ms: list[float] = []
     unreadable = 0
+    torn = 0
     bridge = None
     if config.rerun_path is not None:
         from sgnav.viz.rerun_bridge import RerunBridge
@@ -232,6 +233,8 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
             if frame.error is not None:
                 log.warning("%s; the frame counts as lost", frame.error)
                 unreadable += 1
+            elif frame.features is not None and frame.features.torn_rows:
+                torn += 1
             t1 = time.perf_counter()
             res = localizer.process(inp, frame.features)
             t2 = time.perf_counter()
@@ -267,6 +270,7 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
         "frames_tracked": sum(1 for r in results if r.tracked),
         "frames_lost": sum(1 for r in results if not r.tracked),
         "frames_unreadable": unreadable,
+        "frames_torn": torn,
         "landmarks": int(len(ids)),
         "map_points_written": map_info["points"],
         "runtime_s": time.perf_counter() - t_start,

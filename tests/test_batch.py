@@ -99,10 +99,11 @@ def test_batch_solver_lowers_the_graph_error(paper_run, paper_result, tmp_path):
 def test_rf_camera_noise_does_not_crash(tmp_path, paper_result):
     """The radio link's noise (dropouts, tears, snow, bleed) on three seeds: no crash,
     every frame reported, and the ATE summed over the seeds within 2x the clean runs'.
-    Per seed (mm, clean / rf, 2 px pixel sigma): 1.12 / 1.63, 1.05 / 2.08, 1.57 / 2.91:
-    1.5x, 2.0x, 1.9x (seeds 3-8: 1.1x, 4.0x, 0.8x, 1.5x, 0.8x, 2.0x), summed 1.8x. At
-    1 px seed 0 was 2.6x (a blank frame 4 right after the manoeuvre, torn first frames)."""
+    Per seed (mm, clean / rf, torn bands shifted back): 1.12 / 2.01, 1.05 / 2.79, 1.57 /
+    2.29: 1.8x, 2.7x, 1.5x (seeds 3-8: 1.05x, 1.4x, 0.7x, 1.3x, 1.0x, 1.3x), summed 1.9x;
+    without the repair 1.5x, 2.0x, 1.9x (seed 4 4.0x), summed 1.8x."""
     _, clean0 = paper_result
+    assert clean0["frames_torn"] == 0
     clean, noisy = [clean0["ate_rmse_m"]], []
     for seed in (0, 1, 2):
         if seed:
@@ -115,6 +116,8 @@ def test_rf_camera_noise_does_not_crash(tmp_path, paper_result):
                      camera_noise=CameraNoise.RF)
         r = run_batch(run, tmp_path / f"res_rf{seed}", BatchConfig())
         assert r["frames"] == clean0["frames"]
+        # a third of the frames are torn (some by a pixel, too little to find)
+        assert 0.1 * r["frames"] <= r["frames_torn"] <= 0.4 * r["frames"], r["frames_torn"]
         assert r["ate_rmse_m"] <= 0.005 * r["path_length_m"], r
         noisy.append(r["ate_rmse_m"])
     assert sum(noisy) <= 2.0 * sum(clean), (noisy, clean)

@@ -3,8 +3,9 @@
     python tools/bench_slam.py [--frames 300] [--scenario loop] [--seed 0] [--run DIR]
 
 Generates the run with the simulator (or reuses --run), then measures in this one
-process: (1) the baseline, ORB extraction alone on every frame's decoded image; (2) the
-whole estimator (`run_batch`: decode, ORB, motion-prior tracking, keyframes, iSAM2),
+process: (1) the baseline, ORB extraction alone on every frame's decoded image (and,
+apart, the search for a torn band that precedes it in the pipeline); (2) the whole
+estimator (`run_batch`: decode, ORB, motion-prior tracking, keyframes, iSAM2),
 frame by frame, as `sgnav batch` runs it (the next frames decoded and extracted in
 a worker process meanwhile); (3) the same with everything on one thread. Reports medians
 and 95th percentiles, and the ratio of the median frame time to the baseline's, so that
@@ -73,8 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     from sgnav.batch import BatchConfig, run_batch
-    from sgnav.frontend.features import OrbExtractor
+    from sgnav.frontend.features import OrbConfig, OrbExtractor
     from sgnav.frontend.prefetch import PrefetchWorker
+    from sgnav.frontend.tearing import find_torn_band
     from sgnav.io.runlog import read_run
     from sgnav.sim.run import run_scripted
     from sgnav.sim.scenario import load_scenario
@@ -88,16 +90,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"simulated {summary.frames} frames in {time.perf_counter() - t0:.1f} s",
               file=sys.stderr)
     run = read_run(run_dir)
-    extractor = OrbExtractor(run.meta.camera)
-    decode_ms, orb_ms = [], []
+    # ORB alone: without the search for a torn band, timed on its own (both run in the
+    # worker process in `sgnav batch`)
+    extractor = OrbExtractor(run.meta.camera, OrbConfig(repair_tearing=False))
+    decode_ms, orb_ms, tear_ms = [], [], []
     for frame in run.frames:
         t0 = time.perf_counter()
         gray = run.load_image(frame, grayscale=True)
         t1 = time.perf_counter()
         extractor.extract(gray)
         t2 = time.perf_counter()
+        find_torn_band(gray)
+        t3 = time.perf_counter()
         decode_ms.append((t1 - t0) * 1e3)
         orb_ms.append((t2 - t1) * 1e3)
+        tear_ms.append((t3 - t2) * 1e3)
     from sgnav.backend.smoother import Smoother
     from sgnav.localization.localizer import Localizer
 
@@ -118,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         "image": f"{run.meta.camera.width}x{run.meta.camera.height}",
         "baseline_orb_ms": _stats(orb_ms),
         "decode_ms": _stats(decode_ms),
+        "tear_search_ms": _stats(tear_ms),
         "frame_ms": report["frame_ms"],
         "frame_latency_ms": report["frame_latency_ms"],
         "update_ms": report["update_ms"],

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sgnav.camera import CameraModel
+from sgnav.frontend.tearing import repair_tearing
 
 FloatArray = NDArray[np.float64]
 
@@ -23,7 +24,9 @@ FloatArray = NDArray[np.float64]
 class OrbConfig:
     """n_features: per 640x480 image (scaled by area). grid_cols/rows: bucketing grid.
     level_offset: correct OpenCV's half-level-pixel offset of coarse-level keypoints
-    (``level_offset_px``). Off by default. Measured 2026-12-15 with `sgnav batch` (throwaway
+    (``level_offset_px``). repair_tearing: find a torn band (an analog link's lost
+    horizontal sync) and shift it back before detection (``sgnav.frontend.tearing``).
+    level_offset is off by default. Measured 2026-12-15 with `sgnav batch` (throwaway
     script over the runs of tools/eval_localization.py plus `paper` seeds 3-9 clean and
     with rf): summed ATE over 37 runs 116.7 -> 108.2 mm, better on 26; on clean `paper`
     seeds 0-9 20.1 against 26.7 mm (better on 9 of 10). But the rf runs do not gain
@@ -40,6 +43,7 @@ class OrbConfig:
     oversample: float = 2.5
     edge_px: int = 16
     level_offset: bool = False
+    repair_tearing: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,7 +51,8 @@ class Features:
     """Keypoints of one image.
 
     uv: (N,2) distorted pixels as detected; uv_ideal: (N,2) undistorted pixels (same K,
-    no distortion); descriptors: (N,32) uint8; octave: (N,) pyramid level; size: (N,).
+    no distortion); descriptors: (N,32) uint8; octave: (N,) pyramid level; size: (N,);
+    torn_rows: rows of a torn band shifted back before detection (0: none).
     """
 
     uv: FloatArray
@@ -55,6 +60,7 @@ class Features:
     descriptors: NDArray[np.uint8]
     octave: NDArray[np.int32]
     response: FloatArray
+    torn_rows: int = 0
 
     def __len__(self) -> int:
         return int(self.uv.shape[0])
@@ -103,6 +109,10 @@ class OrbExtractor:
     def extract(self, image: NDArray[np.uint8]) -> Features:
         """Features of a grayscale or BGR image of the camera's size."""
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        torn_rows = 0
+        if self.config.repair_tearing:
+            gray, band = repair_tearing(gray)
+            torn_rows = 0 if band is None else band.v1 - band.v0
         kps = self._orb.detect(gray, None)
         if len(kps) < self.n_features:
             kps = self._orb_low.detect(gray, None)
@@ -117,7 +127,8 @@ class OrbExtractor:
         response = np.fromiter((k.response for k in kps), dtype=float, count=len(kps))
         if self.config.level_offset:
             uv += level_offset_px(octave, self.config.scale_factor)[:, None]
-        return Features(uv, self.camera.undistort_to_pixels(uv), desc, octave, response)
+        return Features(uv, self.camera.undistort_to_pixels(uv), desc, octave, response,
+                        torn_rows)
 
     def _bucket(self, kps: list[cv2.KeyPoint]) -> list[cv2.KeyPoint]:
         """Keep the strongest corners of each cell, with a fair share per cell; the

@@ -100,11 +100,13 @@ def _write_line(out: IO[bytes], record: dict[str, Any], flush: bool = True) -> N
 
 def _write_frame(out: IO[bytes], frame: Frame) -> None:
     arrays: dict[str, np.ndarray] = {}
+    header: dict[str, Any] = {"status": "frame", "ms": frame.extract_ms}
     if frame.features is not None:
         arrays = {name: getattr(frame.features, name) for name in _FEATURE_ARRAYS}
+        header["torn_rows"] = frame.features.torn_rows
     if frame.image is not None:
         arrays["image"] = frame.image
-    header: dict[str, Any] = {"status": "frame", "ms": frame.extract_ms, "arrays": list(arrays)}
+    header["arrays"] = list(arrays)
     if frame.error is not None:
         header["error"] = _error_fields(frame.error)
     _write_line(out, header, flush=False)
@@ -146,7 +148,8 @@ def _read_frame(stream: IO[bytes]) -> Frame | RunLogError | None:
     arrays = {name: _read_array(stream) for name in header["arrays"]}
     feats = None
     if "uv" in arrays:
-        feats = Features(*(arrays[name] for name in _FEATURE_ARRAYS))
+        feats = Features(*(arrays[name] for name in _FEATURE_ARRAYS),
+                         torn_rows=int(header["torn_rows"]))
     error = _error_from(header["error"]) if "error" in header else None
     return Frame(arrays.get("image"), feats, error, float(header["ms"]))
 
