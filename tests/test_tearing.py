@@ -82,8 +82,7 @@ def test_repair_restores_the_rows(noisy_frames):
     truth = TornBand(140, 260, -9)
     repaired, band = repair_tearing(_tear(gray, truth))
     assert band == truth
-    # all but the columns that wrapped around
-    assert np.array_equal(repaired[:, 9:-9], gray[:, 9:-9])
+    assert np.array_equal(repaired, gray)  # the tear rolled the band: rolled back whole
     same, none = repair_tearing(gray)
     assert none is None and same is gray
 

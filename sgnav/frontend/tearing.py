@@ -31,10 +31,16 @@ from numpy.typing import NDArray
 @dataclass(frozen=True)
 class TearConfig:
     """Sizes are per 640x480 image and scale with it. ``edge_ratio``: a tear edge's
-    no-shift cost over its best shift's; ``partner_ratio`` the same for the band's other
-    edge; ``block_median``/``partner_block_median``: the median of that ratio over
-    ``blocks`` column blocks; ``block_floor``: blocks below it (the shift makes them
-    worse) may number at most ``max_worse_blocks`` (``partner_max_worse_blocks``)."""
+    no-shift cost over its best shift's (``min_shift_px`` or more); ``partner_ratio``
+    the same for the band's other edge, whose best shift is within
+    ``partner_shift_tolerance_px`` of the opposite; ``block_median`` /
+    ``partner_block_median``: the median of that ratio over ``blocks`` column blocks;
+    ``block_floor``: blocks below it (the shift makes them worse) may number at most
+    ``max_worse_blocks`` (``partner_max_worse_blocks``); ``isolated_ratio``: the lines
+    just above and below an edge must not gain from its shift (cost at the shift at
+    least this times the cost at none); ``candidates``: the strongest boundaries tried.
+    Chosen on the nine rf runs of `paper` (seeds 0-8) against clean frames of the
+    simulator and the field (docs/localization.md, "Per frame")."""
 
     max_shift_px: int = 13
     max_band_fraction: float = 1.0 / 3.0
@@ -162,8 +168,10 @@ def find_torn_band(gray: NDArray[np.uint8], config: TearConfig = TearConfig()
 
 def repair_tearing(gray: NDArray[np.uint8], config: TearConfig = TearConfig()
                    ) -> tuple[NDArray[np.uint8], TornBand | None]:
-    """The image with its torn band (if any) shifted back, and the band. The columns
-    that wrap around at one side (``shift_px`` of them) are left as they come."""
+    """The image with its torn band (if any) shifted back, and the band. The shift is
+    a roll: the ``shift_px`` columns that leave at one side come in at the other, so a
+    tear that wrapped around (as the simulator's does) is restored whole, and one that
+    did not brings its blank edge columns to the other side."""
     band = find_torn_band(gray, config)
     if band is None:
         return gray, None
