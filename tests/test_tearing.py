@@ -23,8 +23,8 @@ NO_TEARS = RfNoiseModel(tear_probability=0.0, corrupt_probability=0.0)
 
 
 def _frames(run_dir: Path, every: int = 1) -> list[np.ndarray]:
-    paths = sorted((run_dir / "frames").glob("*.png"))[::every]
-    return [cv2.imread(str(p), cv2.IMREAD_COLOR) for p in paths]
+    run = read_run(run_dir)
+    return [run.load_image(frame) for frame in run.frames[::every]]
 
 
 def _gray(bgr: np.ndarray) -> np.ndarray:
