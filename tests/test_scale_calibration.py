@@ -15,8 +15,9 @@ import pytest
 from gtsam.symbol_shorthand import B, L, S, X
 
 from sgnav.backend.calibrated_odometry import calibrated_between_factor, measured_pose
+from sgnav.backend.smoother import BackendConfig, Smoother
 from sgnav.batch import BatchConfig, run_batch
-from sgnav.geometry import make_se3, planar_pose, rot_x, rot_y, so3_exp
+from sgnav.geometry import make_se3, planar_pose, rot_x, rot_y, rot_z, so3_exp
 from tests import sim_helpers
 
 paper_run = sim_helpers.paper_run  # the shared full `paper` run (seed 0)
@@ -75,6 +76,49 @@ def test_calibrated_factor_jacobians_match_numerical_derivatives():
                 np.allclose(A[:, col], num, atol=1e-5 * max(1.0, np.abs(num).max())), (key, k)
             col += 1
     assert col == A.shape[1] == 14
+
+
+def _calibrated_graph(linearized: bool) -> tuple[Smoother, np.ndarray]:
+    """Keyframe 0 held, keyframe 1 guessed 1.1 deg and 11 mm off the odometry, tied by a
+    calibrated odometry factor (weak priors on the speed scale and the turn bias)."""
+    K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
+    sm = Smoother(K, np.eye(4), BackendConfig(linearized_odometry=linearized))
+    T0 = planar_pose(0.3, -0.2, 0.7)
+    sm.add_keyframe(0, T0, prior=True)
+    sm.add_scale_variable(0, 0.05)
+    sm.add_bias_variable(0, 0.01)
+    guess = T0 @ measured_pose(ROWS, 1.0, 0.0) @ make_se3(rot_z(0.02), [0.01, -0.005, 0.0])
+    sm.add_keyframe(1, guess)
+    sm.add_calibrated_between(0, 1, 0, 0, ROWS, np.diag([1e-4] * 3 + [1e-6] * 3))
+    return sm, guess
+
+
+def test_linearized_odometry_factor_follows_the_exact_one():
+    sm, guess = _calibrated_graph(linearized=True)
+    linear = sm._factors[-1].factor
+    assert isinstance(linear, gtsam.LinearContainerFactor)
+    noise = gtsam.noiseModel.Gaussian.Covariance(np.diag([1e-4] * 3 + [1e-6] * 3))
+    exact = calibrated_between_factor(X(0), X(1), S(0), B(0), ROWS, noise)
+    at = sm._pending.values
+    assert linear.error(at) == pytest.approx(exact.error(at), rel=1e-9)
+    # Toward the odometry's pose, with the scale 1 % off: the error falls 80-fold, and
+    # the first-order factor follows it to 1 %.
+    moved = gtsam.Values(at)
+    moved.update(X(1), at.atPose3(X(1)).retract(np.array([0, 0, -0.02, -0.01, 0.005, 0])))
+    moved.update(S(0), np.array([1.01]))
+    assert exact.error(moved) < exact.error(at) / 50
+    assert linear.error(moved) == pytest.approx(exact.error(moved), rel=0.01)
+    # Solved, both give the odometry's pose (11 mm from the guess).
+    sm.update()
+    sm.update()
+    ref, _ = _calibrated_graph(linearized=False)
+    assert type(ref._factors[-1].factor).__name__ == "CustomFactor"
+    ref.update()
+    ref.update()
+    assert np.linalg.norm(sm.pose(1)[:3, 3] - guess[:3, 3]) > 0.01
+    assert np.allclose(sm.pose(1), ref.pose(1), atol=1e-7)
+    assert sm.scale(0) == pytest.approx(ref.scale(0), abs=1e-9)
+    assert sm.bias(0) == pytest.approx(ref.bias(0), abs=1e-9)
 
 
 def test_keyframe_floor_prior_holds_on_a_tilted_road():

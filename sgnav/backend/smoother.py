@@ -96,6 +96,17 @@ class BackendConfig:
     # (a full refresh is 25-30 ms at 14k landmarks). Every 10 or every 50 gave the same
     # results on the eight simulator runs checked and the bench run.
     full_estimate_every: int = 50
+    # The calibrated odometry factor (a Python CustomFactor: speed scale and turn bias)
+    # enters the graph linearized at its variables' current values, as a
+    # LinearContainerFactor (first order about that point; the variables move by
+    # millimetres and tenths of a degree from there). The CustomFactor itself is
+    # evaluated through a copy of every value in the graph, each time iSAM2
+    # linearizes it: on tools/bench_slam.py's run that copy was half the update time
+    # and grew with the map (update median 14.2 -> 6.3 ms, 3.6 -> 6.7 ms from the
+    # first 50 updates to the last 50 against 4.3 -> 16.2 before; p95 30.7 -> 22.2;
+    # its ATE 8.41 -> 8.58 mm). Summed ATE of tools/eval_localization.py over 85 runs
+    # 221.6 -> 219.5 mm (better on 42, worse on 40), Sim(3) 132.9 -> 132.4.
+    linearized_odometry: bool = True
 
 
 @dataclass
@@ -298,7 +309,24 @@ class Smoother:
         kb = B(bias) if bias is not None else None
         factor = calibrated_between_factor(X(kf_a), X(kf_b), ks, kb, segments, noise)
         keys = (X(kf_a), X(kf_b)) + tuple(k for k in (ks, kb) if k is not None)
+        if self.config.linearized_odometry:
+            factor = self._linearized(factor, keys)
         self._add(_Factor("between", factor, keys))
+
+    def _linearized(self, factor: gtsam.NonlinearFactor, keys: tuple[int, ...]
+                    ) -> gtsam.LinearContainerFactor:
+        """``factor`` linearized at the current values of its ``keys`` (the pending
+        guesses of new variables, the estimate of the others), as a factor iSAM2
+        relinearizes to first order about that point without calling back into Python
+        (see ``BackendConfig.linearized_odometry``)."""
+        at = gtsam.Values()
+        for key in keys:
+            source = self._pending.values if self._pending.values.exists(key) else self._estimate
+            if not source.exists(key):
+                raise LocalizationError(f"no value for {gtsam.DefaultKeyFormatter(key)} "
+                                        "to linearize the odometry at")
+            _copy_value(source, at, key)
+        return gtsam.LinearContainerFactor(factor.linearize(at), at)
 
     def has_bias(self, k: int) -> bool:
         return self._estimate.exists(B(k))
