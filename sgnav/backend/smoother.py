@@ -174,6 +174,13 @@ class Smoother:
         self._lm_factors: dict[int, list[int]] = {}
         self._kf_factors: dict[int, list[int]] = {}
         self._kf_keys: dict[int, set[int]] = {}  # keys of the factors on each X(kf)
+        self._kf_proj: dict[int, list[int]] = {}  # projection factors of each keyframe
+        # Per factor id, for bulk reads of projection factors (the outlier check reads
+        # over a thousand an update): keyframe, landmark, measured uv, pyramid level.
+        self._f_kf = np.zeros(0, dtype=np.int64)
+        self._f_lm = np.zeros(0, dtype=np.int64)
+        self._f_uv = np.zeros((0, 2))
+        self._f_level = np.zeros(0, dtype=np.int64)
         self._calibration_blocks: list[int] = []  # blocks with S or B variables
         self._updates = 0
         self._isam_updates = 0  # update calls on the current ISAM2 (its relinearize count)
@@ -221,6 +228,8 @@ class Smoother:
         self._factors.append(f)
         self._pending.graph.add(f.factor)
         self._pending.factor_ids.append(fid)
+        if f.kind == "proj":
+            self._store_projection(fid, f)
         if f.lm >= 0:
             self._lm_factors.setdefault(f.lm, []).append(fid)
         for k in f.keys:
@@ -229,6 +238,20 @@ class Smoother:
                 self._kf_factors.setdefault(kf, []).append(fid)
                 self._kf_keys.setdefault(kf, set()).update(f.keys)
         return fid
+
+    def _store_projection(self, fid: int, f: _Factor) -> None:
+        n = self._f_kf.size
+        if fid >= n:
+            m = max(fid + 1, 2 * n, 4096)
+            self._f_kf = np.concatenate([self._f_kf, np.full(m - n, -1, np.int64)])
+            self._f_lm = np.concatenate([self._f_lm, np.full(m - n, -1, np.int64)])
+            self._f_uv = np.concatenate([self._f_uv, np.zeros((m - n, 2))])
+            self._f_level = np.concatenate([self._f_level, np.zeros(m - n, np.int64)])
+        self._f_kf[fid] = f.kf
+        self._f_lm[fid] = f.lm
+        self._f_uv[fid] = f.uv
+        self._f_level[fid] = f.level
+        self._kf_proj.setdefault(f.kf, []).append(fid)
 
     def add_keyframe(self, kf: int, T_world_body_guess: FloatArray, prior: bool = False,
                      prior_level_sigmas: tuple[float, float] | None = None) -> None:
@@ -558,11 +581,9 @@ class Smoother:
         lm_ids, lm_xyz = [], []
         for key in keys:
             kind = key >> _CHR_SHIFT
-            if kind == _L_CHR:
-                p = isam.calculateEstimatePoint3(key)
-                fresh.insert(key, p)
+            if kind == _L_CHR:  # into the mirror only (see _landmark_position)
                 lm_ids.append(key & _INDEX_MASK)
-                lm_xyz.append(p)
+                lm_xyz.append(isam.calculateEstimatePoint3(key))
             elif kind == _X_CHR:
                 fresh.insert(key, isam.calculateEstimatePose3(key))
             else:
@@ -583,6 +604,11 @@ class Smoother:
 
     def _rebuild(self, new_values: gtsam.Values) -> None:
         values = gtsam.Values(self._estimate)
+        for lm in np.nonzero(self._lm_known)[0].tolist():
+            if values.exists(L(lm)):
+                values.update(L(lm), self._lm_xyz[lm])
+            else:
+                values.insert(L(lm), self._lm_xyz[lm])
         for key in new_values.keys():
             if not values.exists(key):
                 _copy_value(new_values, values, key)
@@ -590,7 +616,8 @@ class Smoother:
         self._isam = self._new_isam()
         self._by_isam_index.clear()
         for lm in list(self.landmarks):
-            if not self._landmark_ok(lm, values):
+            p = values.atPoint3(L(lm)) if values.exists(L(lm)) else None
+            if not self._landmark_ok(lm, p, values):
                 self._retire(lm, queue=False)
         graph, ids = self._active_graph()
         try:
@@ -602,15 +629,25 @@ class Smoother:
             self._by_isam_index[int(idx)] = fid
         self.refresh(force=True)
 
-    def _landmark_ok(self, lm: int, values: gtsam.Values) -> bool:
-        if not values.exists(L(lm)):
+    def _landmark_position(self, lm: int) -> FloatArray | None:
+        """Landmark ``lm``'s estimated position (3,), None if it has none yet. The
+        numpy mirror is the estimate of the landmarks: after an update the recent ones
+        are read back into it alone, not into the estimate's gtsam.Values (550 inserts
+        an update, which only a full refresh or a rebuild would read)."""
+        if lm < self._lm_known.size and self._lm_known[lm]:
+            return self._lm_xyz[lm].copy()
+        return None
+
+    def _landmark_ok(self, lm: int, p: FloatArray | None, poses: gtsam.Values) -> bool:
+        """Whether landmark ``lm`` at ``p`` (3,) lies within the depth range of every
+        keyframe pose in ``poses`` that observes it (False if ``p`` is None)."""
+        if p is None:
             return False
-        p = values.atPoint3(L(lm))
         for fid in self._lm_factors.get(lm, []):
             f = self._factors[fid]
-            if f.kind != "proj" or not f.active or not values.exists(X(f.kf)):
+            if f.kind != "proj" or not f.active or not poses.exists(X(f.kf)):
                 continue
-            T_world_cam = values.atPose3(X(f.kf)).matrix() @ self.T_body_cam
+            T_world_cam = poses.atPose3(X(f.kf)).matrix() @ self.T_body_cam
             pc = np.linalg.inv(T_world_cam) @ np.append(p, 1.0)
             if not (self.config.min_depth_m < pc[2] < self.config.max_depth_m):
                 return False
@@ -628,20 +665,18 @@ class Smoother:
         if lm < self._lm_active.size:
             self._lm_active[lm] = False
         self.retired.add(lm)
-        if self._estimate.exists(L(lm)):
-            p = self._estimate.atPoint3(L(lm))
-        elif self._pending.values.exists(L(lm)):
-            p = self._pending.values.atPoint3(L(lm))
-        else:
-            p = np.zeros(3)
+        p = self._landmark_position(lm)
+        if p is None:
+            pending = self._pending.values
+            p = pending.atPoint3(L(lm)) if pending.exists(L(lm)) else np.zeros(3)
         self._add(_Factor("lm_prior", gtsam.PriorFactorPoint3(L(lm), p, self._retired_noise),
                           (L(lm),), lm=lm))
 
     def _check_recent(self) -> tuple[int, int]:
         """Reprojection and depth check of the projection factors of recent keyframes."""
         window = set(self.keyframes[-self.config.check_window_keyframes:])
-        fids = [fid for kf in window for fid in self._kf_factors.get(kf, [])
-                if self._factors[fid].kind == "proj" and self._factors[fid].active]
+        fids = [fid for kf in window for fid in self._kf_proj.get(kf, ())
+                if self._factors[fid].active]
         if not fids:
             return 0, 0
         bad_lms: dict[int, int] = {}
@@ -656,7 +691,8 @@ class Smoother:
                 bad_lms[f.lm] = bad_lms.get(f.lm, 0) + 1
         retired = 0
         for lm in bad_lms:
-            if len(self._active_projections(lm)) < 2 or not self._landmark_ok(lm, self._estimate):
+            if len(self._active_projections(lm)) < 2 or not self._landmark_ok(
+                    lm, self._landmark_position(lm), self._estimate):
                 self._retire(lm)
                 retired += 1
         return removed, retired
@@ -664,17 +700,16 @@ class Smoother:
     def _outliers(self, fids: list[int]) -> NDArray[np.bool_]:
         """Projection factors whose error exceeds ``outlier_px`` times their level's
         sigma ratio (a keypoint from a coarse level may be off by more pixels)."""
-        levels = np.array([self._factors[fid].level for fid in fids], dtype=float)
+        levels = self._f_level[np.asarray(fids, dtype=np.int64)].astype(float)
         limit = self.config.outlier_px * self._level_ratio(levels)
         return self.reprojection_errors(fids) > limit
 
     def reprojection_errors(self, fids: list[int]) -> FloatArray:
         """Pixel error of each projection factor at the current estimate (inf: behind)."""
-        fs = [self._factors[fid] for fid in fids]
-        kfs = np.array([f.kf for f in fs])
-        uv = np.array([f.uv for f in fs]).reshape(-1, 2)
-        lm_ids = [f.lm for f in fs]
-        P = self.landmark_positions(lm_ids)
+        idx = np.asarray(fids, dtype=np.int64)
+        kfs = self._f_kf[idx]
+        uv = self._f_uv[idx]
+        P = self.landmark_positions(self._f_lm[idx])
         out = np.empty(len(fids))
         K = self.calibration.K()
         for kf in np.unique(kfs):
@@ -785,9 +820,9 @@ class Smoother:
         t_bc = self.T_body_cam[:, 3]
         for n, lm in enumerate(ids):
             kfs = [f.kf for f in self._active_projections(lm)]
-            if len(kfs) < 2 or not self._estimate.exists(L(lm)):
+            p = self._landmark_position(lm)
+            if len(kfs) < 2 or p is None:
                 continue
-            p = self._estimate.atPoint3(L(lm))
             a = (self.pose(min(kfs)) @ t_bc)[:3] - p
             b = (self.pose(max(kfs)) @ t_bc)[:3] - p
             c = float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-12))
