@@ -102,10 +102,11 @@ class BackendConfig:
     # millimetres and tenths of a degree from there). The CustomFactor itself is
     # evaluated through a copy of every value in the graph, each time iSAM2
     # linearizes it: on tools/bench_slam.py's run that copy was half the update time
-    # and grew with the map (update median 14.2 -> 6.3 ms, 3.6 -> 6.7 ms from the
-    # first 50 updates to the last 50 against 4.3 -> 16.2 before; p95 30.7 -> 22.2;
-    # its ATE 8.41 -> 8.58 mm). Summed ATE of tools/eval_localization.py over 85 runs
-    # 221.6 -> 219.5 mm (better on 42, worse on 40), Sim(3) 132.9 -> 132.4.
+    # and grew with the map (iSAM2's update call alone, one thread: median 14.2 -> 6.3
+    # ms, 3.6 -> 6.7 ms from the first 50 updates to the last 50 against 4.3 -> 16.2
+    # before; p95 30.7 -> 22.2; the run's ATE 8.41 -> 8.58 mm). Summed ATE of
+    # tools/eval_localization.py over 85 runs 221.6 -> 219.5 mm (better on 42, worse
+    # on 40), Sim(3) 132.9 -> 132.4.
     linearized_odometry: bool = True
 
 
