@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from sgnav.frontend.matching import _mutual_matches_cv, hamming, mutual_matches
+from sgnav.frontend.matching import (
+    _mutual_matches_cv,
+    epipolar_pairs,
+    hamming,
+    mutual_matches,
+    mutual_matches_among,
+)
 
 
 def _descriptors(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -46,3 +52,37 @@ def test_dense_gate_and_no_gate_still_match(rng):
     np.testing.assert_array_equal(ib, np.arange(60))
     ia, ib = mutual_matches(desc_a, desc_b, 50, 0.8)
     np.testing.assert_array_equal(ib, np.arange(60))
+
+
+def test_epipolar_pairs_are_the_points_within_the_gate_of_each_line(rng):
+    """Against the distances in float64: every pair within the gate, in row-major
+    order, over several blocks of lines (and a last, partial one)."""
+    n, m = 101, 230
+    theta = rng.uniform(0, np.pi, n)
+    c = rng.uniform(-200, 800, n)
+    lines = np.c_[np.cos(theta), np.sin(theta), -c].astype(np.float32)  # unit normals
+    pts = rng.uniform(0, 640, (m, 2))
+    d = np.abs(lines.astype(float) @ np.c_[pts, np.ones(m)].T)
+    clear = np.abs(d - 3.0) > 1e-3  # leave out the float32 rounding at the edge
+    got = epipolar_pairs(lines, pts, 3.0, rows=16)
+    assert np.all(np.diff(got) > 0)
+    want = np.flatnonzero(d <= 3.0)
+    assert want.size > 100
+    inside = np.zeros(n * m, bool)
+    inside[got] = True
+    np.testing.assert_array_equal(inside[clear.ravel()], (d <= 3.0).ravel()[clear.ravel()])
+    assert epipolar_pairs(lines[:0], pts, 3.0).size == 0
+
+
+def test_matching_among_candidate_pairs_is_matching_with_their_mask(rng):
+    desc_b = _descriptors(rng, 200)
+    true_b = rng.permutation(200)[:150]
+    desc_a = desc_b[true_b].copy()
+    for density in (0.05, 0.9):  # the pair path and OpenCV's dense path
+        allowed = rng.random((150, 200)) < density
+        allowed[::2][np.arange(75), true_b[::2]] = True  # half the true pairs allowed
+        want = mutual_matches(desc_a, desc_b, 50, 0.8, allowed)
+        got = mutual_matches_among(desc_a, desc_b, np.flatnonzero(allowed), 50, 0.8)
+        assert want[0].size >= 75
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])

@@ -87,16 +87,56 @@ def mutual_matches(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
     about 2 ms for 800 x 800, against 35 ms for numpy all-pairs distances). Both keep
     the lowest index among equal distances, as OpenCV does, so they agree exactly.
     """
+    if allowed is not None:  # np.flatnonzero: far faster than a 2-D np.nonzero
+        return mutual_matches_among(desc_a, desc_b, np.flatnonzero(allowed), max_distance,
+                                    ratio)
+    if desc_a.shape[0] == 0 or desc_b.shape[0] == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return _mutual_matches_cv(desc_a, desc_b, max_distance, ratio, None)
+
+
+def mutual_matches_among(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
+                         flat: NDArray[np.int64], max_distance: int = 50, ratio: float = 0.8
+                         ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """``mutual_matches`` over the candidate pairs ``flat`` = i * len(desc_b) + j
+    (ascending), such as ``epipolar_pairs`` gives."""
     n_a, n_b = desc_a.shape[0], desc_b.shape[0]
     empty = np.zeros(0, np.int64)
     if n_a == 0 or n_b == 0:
         return empty, empty
-    if allowed is not None:
-        flat = np.flatnonzero(allowed)  # far faster than a 2-D np.nonzero
-        if flat.size <= _SPARSE_PAIRS_PER_ROW * n_a:
-            ia, ib = np.divmod(flat, n_b)
-            return _mutual_matches_pairs(desc_a, desc_b, ia, ib, max_distance, ratio)
-    return _mutual_matches_cv(desc_a, desc_b, max_distance, ratio, allowed)
+    if flat.size <= _SPARSE_PAIRS_PER_ROW * n_a:
+        ia, ib = np.divmod(flat, n_b)
+        return _mutual_matches_pairs(desc_a, desc_b, ia, ib, max_distance, ratio)
+    allowed = np.zeros(n_a * n_b, dtype=bool)
+    allowed[flat] = True
+    return _mutual_matches_cv(desc_a, desc_b, max_distance, ratio, allowed.reshape(n_a, n_b))
+
+
+def epipolar_pairs(lines: NDArray[np.float32], pts: FloatArray, gate_px: float,
+                   rows: int = 32) -> NDArray[np.int64]:
+    """Flat indices i * M + j (ascending) of the pairs whose point ``pts[j]`` (M,2)
+    lies within ``gate_px`` of line ``lines[i]`` ((N,3), scaled so that l . (u, v, 1) is
+    the distance in pixels).
+
+    In blocks of ``rows`` lines through one buffer: the whole N x M distance matrix (900
+    x 900 float32, 3.2 MB) was a fresh allocation per call, and the new-landmark step
+    took 14.0-16.2 ms a keyframe with it against 11.0-14.9 in blocks (tools/bench_slam.py,
+    three runs each; docs/localization.md, "Per frame" step 6).
+    """
+    n, m = lines.shape[0], pts.shape[0]
+    if n == 0 or m == 0:
+        return np.zeros(0, np.int64)
+    pts_h = np.ascontiguousarray(np.c_[pts, np.ones(m)].T, dtype=np.float32)  # (3,M)
+    dist = np.empty((min(rows, n), m), np.float32)
+    near = np.empty(dist.shape, bool)
+    out = []
+    for start in range(0, n, rows):
+        k = min(rows, n - start)
+        d = np.matmul(lines[start:start + k], pts_h, out=dist[:k])
+        np.abs(d, out=d)
+        np.less_equal(d, gate_px, out=near[:k])
+        out.append(np.flatnonzero(near[:k]) + start * m)
+    return np.concatenate(out)
 
 
 def _mutual_matches_pairs(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],

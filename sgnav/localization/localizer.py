@@ -23,7 +23,12 @@ from sgnav.backend.smoother import BackendConfig, Smoother
 from sgnav.camera import CameraModel
 from sgnav.errors import LocalizationError
 from sgnav.frontend.features import Features
-from sgnav.frontend.matching import guided_match, mutual_matches
+from sgnav.frontend.matching import (
+    epipolar_pairs,
+    guided_match,
+    mutual_matches,
+    mutual_matches_among,
+)
 from sgnav.frontend.motion_prior import PriorConfig, consistent_with_prediction, search_radii
 from sgnav.frontend.pose_refine import RefineConfig, prior_information, refine_body_pose
 from sgnav.frontend.triangulation import TriangulationChecks, project, triangulate
@@ -643,20 +648,18 @@ class Localizer:
         F = _fundamental(self.K, T_wc_a, T_wc_b)
         ua = a.features.uv_ideal[ia]
         ub = b.features.uv_ideal[ib]
-        # distance of each b point to the epipolar line of each a point (float32: the
-        # N x M gate is the costly part)
-        la = (np.c_[ua, np.ones(ia.size)] @ F.T).astype(np.float32)  # lines in b (N,3)
+        # the epipolar line in b of each a point, scaled to pixel distances (float32:
+        # the N x M gate is the costly part)
+        la = (np.c_[ua, np.ones(ia.size)] @ F.T).astype(np.float32)  # (N,3)
         la /= np.linalg.norm(la[:, :2], axis=1, keepdims=True) + 1e-12
         # Wider gates where the poses are less certain: the known init motion has a
         # stated sigma, and odometry-only poses after a loss drift.
         gate_px = cfg.epipolar_px * (2.0 if known_pose else 1.0)
         if self._lost_streak:
             gate_px *= cfg.prior.lost_factor
-        dist_px = la @ np.c_[ub, np.ones(ib.size)].T.astype(np.float32)
-        np.abs(dist_px, out=dist_px)  # in place: one N x M buffer less (0.6 vs 2.1 ms)
-        allowed = dist_px <= gate_px
-        qa, qb = mutual_matches(a.features.descriptors[ia], b.features.descriptors[ib],
-                                cfg.new_landmark_distance, 0.8, allowed)
+        pairs = epipolar_pairs(la, ub, gate_px)
+        qa, qb = mutual_matches_among(a.features.descriptors[ia], b.features.descriptors[ib],
+                                      pairs, cfg.new_landmark_distance, 0.8)
         if qa.size == 0:
             return 0
         ka, kb = ia[qa], ib[qb]
