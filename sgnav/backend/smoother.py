@@ -241,13 +241,10 @@ class Smoother:
         return fid
 
     def _store_projection(self, fid: int, f: _Factor) -> None:
-        n = self._f_kf.size
-        if fid >= n:
-            m = max(fid + 1, 2 * n, 4096)
-            self._f_kf = np.concatenate([self._f_kf, np.full(m - n, -1, np.int64)])
-            self._f_lm = np.concatenate([self._f_lm, np.full(m - n, -1, np.int64)])
-            self._f_uv = np.concatenate([self._f_uv, np.zeros((m - n, 2))])
-            self._f_level = np.concatenate([self._f_level, np.zeros(m - n, np.int64)])
+        self._f_kf = _grown(self._f_kf, fid, 4096, -1)
+        self._f_lm = _grown(self._f_lm, fid, 4096, -1)
+        self._f_uv = _grown(self._f_uv, fid, 4096)
+        self._f_level = _grown(self._f_level, fid, 4096)
         self._f_kf[fid] = f.kf
         self._f_lm[fid] = f.lm
         self._f_uv[fid] = f.uv
@@ -534,13 +531,9 @@ class Smoother:
             self._estimate_stale = False
 
     def _grow_landmark_arrays(self, lm: int) -> None:
-        n = self._lm_xyz.shape[0]
-        if lm < n:
-            return
-        m = max(lm + 1, 2 * n, 1024)
-        self._lm_xyz = np.concatenate([self._lm_xyz, np.zeros((m - n, 3))])
-        self._lm_known = np.concatenate([self._lm_known, np.zeros(m - n, bool)])
-        self._lm_active = np.concatenate([self._lm_active, np.zeros(m - n, bool)])
+        self._lm_xyz = _grown(self._lm_xyz, lm, 1024)
+        self._lm_known = _grown(self._lm_known, lm, 1024)
+        self._lm_active = _grown(self._lm_active, lm, 1024)
 
     def _store_landmarks(self, ids: NDArray[np.int64], xyz: FloatArray) -> None:
         """Mirror estimated landmark positions (N,3) of landmarks ``ids`` (N,)."""
@@ -856,6 +849,16 @@ _CHR_SHIFT = 56
 _INDEX_MASK = (1 << _CHR_SHIFT) - 1
 _X_CHR = ord("x")
 _L_CHR = ord("l")
+
+
+def _grown(a: NDArray, index: int, minimum: int, fill: float = 0) -> NDArray:
+    """``a`` with row ``index`` in it: extended along its first axis by doubling (to at
+    least ``minimum`` rows), the new rows ``fill``; ``a`` itself when it has the row."""
+    n = a.shape[0]
+    if index < n:
+        return a
+    m = max(index + 1, 2 * n, minimum)
+    return np.concatenate([a, np.full((m - n,) + a.shape[1:], fill, a.dtype)])
 
 
 def _floor_kernel(tukey_c: float | None) -> gtsam.noiseModel.mEstimator.Base:

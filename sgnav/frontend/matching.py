@@ -89,17 +89,19 @@ def mutual_matches(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
     """
     if allowed is not None:  # np.flatnonzero: far faster than a 2-D np.nonzero
         return mutual_matches_among(desc_a, desc_b, np.flatnonzero(allowed), max_distance,
-                                    ratio)
+                                    ratio, allowed=allowed)
     if desc_a.shape[0] == 0 or desc_b.shape[0] == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     return _mutual_matches_cv(desc_a, desc_b, max_distance, ratio, None)
 
 
 def mutual_matches_among(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
-                         flat: NDArray[np.int64], max_distance: int = 50, ratio: float = 0.8
+                         flat: NDArray[np.int64], max_distance: int = 50, ratio: float = 0.8,
+                         allowed: NDArray[np.bool_] | None = None
                          ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """``mutual_matches`` over the candidate pairs ``flat`` = i * len(desc_b) + j
-    (ascending), such as ``epipolar_pairs`` gives."""
+    (ascending), such as ``epipolar_pairs`` gives; ``allowed``: their (N,M) mask, if the
+    caller has it (OpenCV's path for many pairs takes a mask)."""
     n_a, n_b = desc_a.shape[0], desc_b.shape[0]
     empty = np.zeros(0, np.int64)
     if n_a == 0 or n_b == 0:
@@ -107,9 +109,11 @@ def mutual_matches_among(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
     if flat.size <= _SPARSE_PAIRS_PER_ROW * n_a:
         ia, ib = np.divmod(flat, n_b)
         return _mutual_matches_pairs(desc_a, desc_b, ia, ib, max_distance, ratio)
-    allowed = np.zeros(n_a * n_b, dtype=bool)
-    allowed[flat] = True
-    return _mutual_matches_cv(desc_a, desc_b, max_distance, ratio, allowed.reshape(n_a, n_b))
+    if allowed is None:
+        allowed = np.zeros(n_a * n_b, dtype=bool)
+        allowed[flat] = True
+        allowed = allowed.reshape(n_a, n_b)
+    return _mutual_matches_cv(desc_a, desc_b, max_distance, ratio, allowed)
 
 
 def epipolar_pairs(lines: NDArray[np.float32], pts: FloatArray, gate_px: float,
