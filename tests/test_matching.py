@@ -7,6 +7,7 @@ import numpy as np
 from sgnav.frontend.matching import (
     _mutual_matches_cv,
     epipolar_pairs,
+    guided_match,
     hamming,
     mutual_matches,
     mutual_matches_among,
@@ -86,3 +87,73 @@ def test_matching_among_candidate_pairs_is_matching_with_their_mask(rng):
         assert want[0].size >= 75
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
+
+
+def _flipped(base: np.ndarray, bits: range) -> np.ndarray:
+    """``base`` (32,) with the given bit positions (0..255) inverted."""
+    out = np.unpackbits(base.copy())
+    out[list(bits)] ^= 1
+    return np.packbits(out)
+
+
+def test_a_second_best_beyond_the_distance_limit_still_vetoes(rng):
+    """The ratio test looks at second bests up to max_distance / ratio, beyond the
+    distance limit itself: pairs dropped before it must not include those."""
+    base = _descriptors(rng, 2)
+    # query 0: best 45, second 55 (45 >= 0.8 * 55: vetoed); query 1: best 45, second 70
+    desc_a = base.copy()
+    desc_b = np.stack([_flipped(base[0], range(45)), _flipped(base[0], range(100, 155)),
+                       _flipped(base[1], range(45)), _flipped(base[1], range(100, 170))])
+    assert hamming(desc_a[[0, 0, 1, 1]], desc_b).tolist() == [45, 55, 45, 70]
+    flat = np.array([0, 1, 6, 7])  # a0-b0, a0-b1, a1-b2, a1-b3
+    ia, ib = mutual_matches_among(desc_a, desc_b, flat, 50, 0.8)
+    assert ia.tolist() == [1] and ib.tolist() == [2]
+    # guided: limit 64, ratio 0.9; query 0 best 60 second 66 (vetoed), query 1 best 60
+    # second 70 (kept)
+    desc_b = np.stack([_flipped(base[0], range(60)), _flipped(base[0], range(100, 166)),
+                       _flipped(base[1], range(60)), _flipped(base[1], range(100, 170))])
+    kp_uv = np.array([[10.0, 10], [12, 10], [50, 50], [52, 50]])
+    q, k = guided_match(np.array([[11.0, 10], [51, 50]]), np.array([5.0, 5.0]), desc_a,
+                        kp_uv, desc_b, 64, 0.9)
+    assert q.tolist() == [1] and k.tolist() == [2]
+
+
+def _guided_reference(pred_uv, radius, qd, kp_uv, kd, max_distance, ratio):
+    """guided_match's rule, query by query in plain Python."""
+    best = {}
+    for q in range(pred_uv.shape[0]):
+        cand = [(int(hamming(qd[q:q + 1], kd[j:j + 1])[0]), j) for j in range(kp_uv.shape[0])
+                if np.linalg.norm(kp_uv[j] - pred_uv[q]) <= radius[q]]
+        cand.sort()
+        if not cand or cand[0][0] > max_distance:
+            continue
+        if len(cand) > 1 and not cand[0][0] < ratio * cand[1][0]:
+            continue
+        d, j = cand[0]
+        if j not in best or d < best[j][0]:  # equal distances: the lower query stays
+            best[j] = (d, q)
+    ks = sorted(best)
+    return [best[j][1] for j in ks], ks
+
+
+def test_guided_match_follows_its_rule(rng):
+    """Against a per-query reference: within each radius, the best keypoint if under
+    the limit and clear of the second best by the ratio; each keypoint to its closest
+    query. Near-duplicate keypoints make ties and vetoes common."""
+    for trial in range(30):
+        n, m = int(rng.integers(1, 40)), int(rng.integers(1, 80))
+        pred = rng.uniform(0, 100, (n, 2))
+        kp = rng.uniform(0, 100, (m, 2))
+        radius = rng.uniform(2, 30, n)
+        qd = _descriptors(rng, n)
+        kd = _descriptors(rng, m)
+        for j in range(m):
+            if rng.random() < 0.6:
+                noise = (rng.random(32) < 0.15).astype(np.uint8) * rng.integers(1, 256, 32,
+                                                                               dtype=np.uint8)
+                kd[j] = qd[rng.integers(n)] ^ noise
+        if trial % 3 == 0:
+            kd[: m // 2] = kd[0]
+        q, k = guided_match(pred, radius, qd, kp, kd, 64, 0.9)
+        want_q, want_k = _guided_reference(pred, radius, qd, kp, kd, 64, 0.9)
+        assert q.tolist() == want_q and k.tolist() == want_k

@@ -24,6 +24,19 @@ def hamming(a: NDArray[np.uint8], b: NDArray[np.uint8]) -> NDArray[np.int32]:
     return _POPCOUNT[np.bitwise_xor(a, b)].sum(axis=1, dtype=np.int32)
 
 
+def _may_decide(dist: NDArray[np.int64], max_distance: int, ratio: float
+                ) -> NDArray[np.bool_]:
+    """The candidate pairs that can decide a best match under a distance limit and a
+    ratio test. A pair farther than max_distance / ratio can be neither an accepted best
+    match nor the second best that vetoes one (best <= max_distance < ratio * it), nor
+    the best partner, the other way, of a point that has an accepted match. Dropping
+    the others (most pairs: ORB distances of unrelated points are around 128) leaves
+    the matches as they were, with less to sort."""
+    if ratio <= 0:
+        return np.ones(dist.shape, dtype=bool)
+    return dist <= max_distance / min(ratio, 1.0)
+
+
 def guided_match(pred_uv: FloatArray, radius_px: FloatArray, query_desc: NDArray[np.uint8],
                  kp_uv: FloatArray, kp_desc: NDArray[np.uint8], max_distance: int = 64,
                  ratio: float = 0.9) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -43,17 +56,23 @@ def guided_match(pred_uv: FloatArray, radius_px: FloatArray, query_desc: NDArray
                                                     output_type="ndarray")
     if near.size == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    order = np.lexsort((near["j"], near["i"]))
-    q_idx = near["i"][order].astype(np.int64)
-    k_idx = near["j"][order].astype(np.int64)
+    # in query then keypoint order: one int64 key (lexsort on two took 1.2 ms a frame)
+    m = kp_uv.shape[0]
+    flat = np.sort(near["i"].astype(np.int64) * m + near["j"])
+    q_idx, k_idx = np.divmod(flat, m)
     d_px = np.linalg.norm(kp_uv[k_idx] - pred_uv[q_idx], axis=1)
     inside = d_px <= radius_px[q_idx]
     q_idx, k_idx = q_idx[inside], k_idx[inside]
     if q_idx.size == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    dist = hamming(query_desc[q_idx], kp_desc[k_idx])
-    # best and second best per query
-    order = np.lexsort((dist, q_idx))
+    dist = hamming(query_desc[q_idx], kp_desc[k_idx]).astype(np.int64)
+    keep = _may_decide(dist, max_distance, ratio)
+    q_idx, k_idx, dist = q_idx[keep], k_idx[keep], dist[keep]
+    if q_idx.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    # best and second best per query (stable: equal distances keep keypoint order)
+    span = 8 * query_desc.shape[1] + 1
+    order = np.argsort(q_idx * span + dist, kind="stable")
     q_s, k_s, d_s = q_idx[order], k_idx[order], dist[order]
     first = np.ones(q_s.size, dtype=bool)
     first[1:] = q_s[1:] != q_s[:-1]
@@ -65,8 +84,8 @@ def guided_match(pred_uv: FloatArray, radius_px: FloatArray, query_desc: NDArray
     second_ok[same] = d_s[best_pos[same]] < ratio * d_s[nxt[same]]
     good = (d_s[best_pos] <= max_distance) & second_ok
     bq, bk, bd = q_s[best_pos][good], k_s[best_pos][good], d_s[best_pos][good]
-    # one query per keypoint: keep the lowest distance
-    order = np.lexsort((bd, bk))
+    # one query per keypoint: keep the lowest distance (then the lowest query)
+    order = np.argsort(bk * span + bd, kind="stable")
     bk_s = bk[order]
     uniq = np.ones(bk_s.size, dtype=bool)
     uniq[1:] = bk_s[1:] != bk_s[:-1]
@@ -153,6 +172,10 @@ def _mutual_matches_pairs(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
     ia = ia.astype(np.int64)
     ib = ib.astype(np.int64)
     dist = hamming(desc_a[ia], desc_b[ib]).astype(np.int64)
+    keep = _may_decide(dist, max_distance, ratio)
+    ia, ib, dist = ia[keep], ib[keep], dist[keep]
+    if ia.size == 0:
+        return empty, empty
     # Sorts on one int64 key (several times faster than lexsort). Forward: best and
     # second best b of each a; the pairs come in row-major order and the sort is stable,
     # so equal distances keep the lowest b index.
