@@ -88,7 +88,7 @@ def refine_body_pose(K: FloatArray, T_body_cam: FloatArray, T_pred: FloatArray,
                 break
             T = T @ se3_exp(step)
             delta_acc = delta_acc + step
-            if np.linalg.norm(step) < 1e-8:
+            if np.linalg.norm(step) < 1e-6:  # a micrometre: median 13 -> 9 iterations a frame
                 break
         inliers = valid & (e <= c.inlier_px)
         if rnd == 0:
