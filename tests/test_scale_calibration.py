@@ -78,16 +78,21 @@ def test_calibrated_factor_jacobians_match_numerical_derivatives():
     assert col == A.shape[1] == 14
 
 
-def _calibrated_graph(linearized: bool) -> tuple[Smoother, np.ndarray]:
-    """Keyframe 0 held, keyframe 1 guessed 1.1 deg and 11 mm off the odometry, tied by a
-    calibrated odometry factor (weak priors on the speed scale and the turn bias)."""
+def _calibrated_graph(linearized: bool, off: np.ndarray | None = None,
+                      calibration_sigmas: tuple[float, float] = (0.05, 0.01)
+                      ) -> tuple[Smoother, np.ndarray]:
+    """Keyframe 0 held, keyframe 1 guessed 1.1 deg and 11 mm off the odometry (or
+    ``off``), tied by a calibrated odometry factor (priors on the speed scale and the
+    turn bias, weak unless ``calibration_sigmas`` says otherwise)."""
     K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
     sm = Smoother(K, np.eye(4), BackendConfig(linearized_odometry=linearized))
     T0 = planar_pose(0.3, -0.2, 0.7)
     sm.add_keyframe(0, T0, prior=True)
-    sm.add_scale_variable(0, 0.05)
-    sm.add_bias_variable(0, 0.01)
-    guess = T0 @ measured_pose(ROWS, 1.0, 0.0) @ make_se3(rot_z(0.02), [0.01, -0.005, 0.0])
+    sm.add_scale_variable(0, calibration_sigmas[0])
+    sm.add_bias_variable(0, calibration_sigmas[1])
+    if off is None:
+        off = make_se3(rot_z(0.02), [0.01, -0.005, 0.0])
+    guess = T0 @ measured_pose(ROWS, 1.0, 0.0) @ off
     sm.add_keyframe(1, guess)
     sm.add_calibrated_between(0, 1, 0, 0, ROWS, np.diag([1e-4] * 3 + [1e-6] * 3))
     return sm, guess
@@ -119,6 +124,34 @@ def test_linearized_odometry_factor_follows_the_exact_one():
     assert np.allclose(sm.pose(1), ref.pose(1), atol=1e-7)
     assert sm.scale(0) == pytest.approx(ref.scale(0), abs=1e-9)
     assert sm.bias(0) == pytest.approx(ref.bias(0), abs=1e-9)
+
+
+def test_batch_solve_linearizes_the_odometry_afresh():
+    """Keyframe 1 guessed 17 deg and 7 cm off, and a second, exact relative-pose factor
+    that disagrees with the odometry by as much (other sigmas): the solution is a
+    compromise away from the guess, where the online factor's first-order error shows.
+    The batch solve linearizes the odometry again at each round's start and ends where
+    the exact factor does."""
+    far = make_se3(rot_z(0.3), [0.06, -0.04, 0.0])
+    graphs = []
+    for linearized in (True, False):
+        sm, guess = _calibrated_graph(linearized, off=far, calibration_sigmas=(1e-6, 1e-6))
+        T0 = sm._pending.values.atPose3(X(0)).matrix()
+        sm.add_between(0, 1, np.linalg.inv(T0) @ guess, np.diag([4e-4] * 3 + [2.5e-7] * 3))
+        sm.update()
+        graphs.append(sm)
+    sm, ref = graphs
+    assert isinstance(sm._factors[-2].factor, gtsam.LinearContainerFactor)
+    online = gtsam.Pose3(sm.pose(1))
+    sm.optimize_batch()
+    ref.optimize_batch()
+    exact = gtsam.Pose3(ref.pose(1))
+    before = np.linalg.norm(gtsam.Pose3.Logmap(exact.between(online)))
+    after = np.linalg.norm(gtsam.Pose3.Logmap(exact.between(gtsam.Pose3(sm.pose(1)))))
+    assert before > 5e-3  # 0.45 deg
+    assert after < before / 100
+    assert sm.scale(0) == pytest.approx(ref.scale(0), abs=1e-6)
+    assert sm.bias(0) == pytest.approx(ref.bias(0), abs=1e-6)
 
 
 def test_keyframe_floor_prior_holds_on_a_tilted_road():

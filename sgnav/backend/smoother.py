@@ -121,6 +121,9 @@ class _Factor:
     level: int = 0  # pyramid level of a projection factor's keypoint
     isam_index: int = -1
     active: bool = True
+    # the exact factor that ``factor`` linearizes (a calibrated odometry factor as a
+    # LinearContainerFactor), which the batch solve linearizes afresh each round
+    exact: object = None
 
 
 @dataclass
@@ -331,18 +334,24 @@ class Smoother:
         factor = calibrated_between_factor(X(kf_a), X(kf_b), ks, kb, segments, noise)
         keys = (X(kf_a), X(kf_b)) + tuple(k for k in (ks, kb) if k is not None)
         if self.config.linearized_odometry:
-            factor = self._linearized(factor, keys)
-        self._add(_Factor("between", factor, keys))
+            self._add(_Factor("between", self._linearized(factor, keys), keys, exact=factor))
+        else:
+            self._add(_Factor("between", factor, keys))
 
-    def _linearized(self, factor: gtsam.NonlinearFactor, keys: tuple[int, ...]
-                    ) -> gtsam.LinearContainerFactor:
+    def _linearized(self, factor: gtsam.NonlinearFactor, keys: tuple[int, ...],
+                    values: gtsam.Values | None = None) -> gtsam.LinearContainerFactor:
         """``factor`` linearized at the current values of its ``keys`` (the pending
-        guesses of new variables, the estimate of the others), as a factor iSAM2
-        relinearizes to first order about that point without calling back into Python
-        (see ``BackendConfig.linearized_odometry``)."""
+        guesses of new variables, the estimate of the others; or ``values``), as a factor
+        iSAM2 relinearizes to first order about that point without calling back into
+        Python (see ``BackendConfig.linearized_odometry``)."""
         at = gtsam.Values()
         for key in keys:
-            source = self._pending.values if self._pending.values.exists(key) else self._estimate
+            if values is not None:
+                source = values
+            elif self._pending.values.exists(key):
+                source = self._pending.values
+            else:
+                source = self._estimate
             if not source.exists(key):
                 raise LocalizationError(f"no value for {gtsam.DefaultKeyFormatter(key)} "
                                         "to linearize the odometry at")
@@ -722,6 +731,8 @@ class Smoother:
         """Levenberg-Marquardt over the whole active graph, from the current estimate;
         between rounds, projection factors above ``outlier_px`` are dropped (and
         landmarks left with fewer than two retired), as in a final bundle adjustment.
+        Each round linearizes the odometry factors (kept linearized online) afresh at
+        its starting estimate.
 
         Returns the graph's error at the start (the online estimate) and at the end of
         each round (``error_start``, ``error_round1``, ...) and ``factors_dropped``."""
@@ -730,7 +741,13 @@ class Smoother:
         self.refresh()
         info: dict[str, float] = {"factors_dropped": 0}
         for rnd in range(rounds):
-            graph, _ = self._active_graph()
+            # The odometry factors linearized online (at each keyframe's first guess) are
+            # linearized again here, at this round's starting estimate.
+            graph = gtsam.NonlinearFactorGraph()
+            for f in self._factors:
+                if f.active:
+                    graph.add(f.factor if f.exact is None else
+                              self._linearized(f.exact, f.keys, self._estimate))
             values = gtsam.Values()
             graph_keys = set(graph.keyVector())
             for key in self._estimate.keys():
