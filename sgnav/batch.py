@@ -245,6 +245,8 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
             if bridge is not None:
                 # The online estimate at this frame, as the robot would have seen it.
                 feats, image = frame.features, frame.image
+                if image is not None and feats is not None:
+                    image = feats.as_seen(image)
                 T_world_cam_now = localizer.latest_body_pose() @ run.meta.T_body_cam
                 tracked_uv = feats.uv[res.tracked_mask] if (
                     feats is not None and res.tracked_mask is not None) else None

@@ -365,6 +365,7 @@ class _Online:
             # Exactly the pixels `sgnav batch` will read back from the log.
             gray = load_image_file(self.out / FRAMES_DIR / f"{index:06d}.png", grayscale=True)
             feats = self.extractor.extract(gray)
+            image = feats.as_seen(image)  # shown and classified as the features saw it
             self.last_image = image
         else:
             self.frames_bad += 1

@@ -209,9 +209,11 @@ def test_no_worker_process_falls_back_to_a_thread(short_run, tmp_path, monkeypat
 @pytest.mark.parametrize("worker", list(PrefetchWorker))
 def test_frames_ahead_returns_images_features_and_errors_in_order(short_run, tmp_path,
                                                                  worker):
-    """Each worker gives every frame's features in order (the same keypoints as on the
-    calling thread), an undecodable image as a frame with its error, and the image
-    from a worker process only when asked."""
+    """Each worker gives every frame's features in order (the same keypoints, and the
+    same torn band, as on the calling thread), an undecodable image as a frame with its
+    error, and the image from a worker process only when asked."""
+    import cv2
+
     from sgnav.frontend.features import OrbExtractor
     from sgnav.frontend.prefetch import FramesAhead
     from sgnav.io.runlog import read_run
@@ -220,6 +222,10 @@ def test_frames_ahead_returns_images_features_and_errors_in_order(short_run, tmp
     run_dir = tmp_path / "bad"
     shutil.copytree(short_run, run_dir)
     (run_dir / "frames" / "000004.png").write_bytes(b"not a png")
+    torn_path = run_dir / "frames" / "000002.png"
+    image = cv2.imread(str(torn_path), cv2.IMREAD_UNCHANGED)
+    image[180:330] = np.roll(image[180:330], 10, axis=1)
+    cv2.imwrite(str(torn_path), image)
     run = read_run(run_dir)
     inputs = frame_inputs(run.events, None)
     extractor = OrbExtractor(run.meta.camera)
@@ -236,6 +242,9 @@ def test_frames_ahead_returns_images_features_and_errors_in_order(short_run, tmp
             want = extractor.extract(run.load_image(inp.event, grayscale=True))
             np.testing.assert_array_equal(frame.features.uv, want.uv)
             np.testing.assert_array_equal(frame.features.descriptors, want.descriptors)
+            assert frame.features.torn_band == want.torn_band
+            if inp.event["image"].endswith("000002.png"):
+                assert want.torn_band is not None and want.torn_band.shift_px == 10
             has_image = keep or worker is not PrefetchWorker.PROCESS
             assert (frame.image is not None) == has_image
             if has_image:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from sgnav.frontend.features import OrbConfig, OrbExtractor
-from sgnav.frontend.tearing import TornBand, find_torn_band, repair_tearing
+from sgnav.frontend.tearing import TornBand, find_torn_band, repair_tearing, shift_back
 from sgnav.io.runlog import read_run
 from sgnav.sim.rf_noise import RfNoiseModel, apply_rf_noise
 from tests import sim_helpers
@@ -152,9 +152,31 @@ def test_extractor_repairs_before_detection(noisy_frames, paper_run):
 
     repaired = on.extract(torn)
     assert repaired.torn_rows == 150
+    band = repaired.torn_band  # (the shift may come out a pixel short: 9 measured here)
+    assert (band.v0, band.v1) == (180, 330) and abs(band.shift_px - 10) <= 1
     # (the grid bucketing keeps a somewhat different set of corners in either case: 0.73
     # and 0.80 found again measured, 0.07 where they should not be)
     assert share_at(repaired, 0.0) > 0.6 and share_at(repaired, 10.0) < 0.2
     unrepaired = off.extract(torn)
     assert unrepaired.torn_rows == 0
     assert share_at(unrepaired, 10.0) > 0.6 and share_at(unrepaired, 0.0) < 0.2
+
+
+def test_a_colour_image_is_shifted_back_as_its_grey_one(noisy_frames, paper_run):
+    """The band found in the grey image puts the colour image's rows back too (what
+    Rerun shows and the ground classifier reads with those features)."""
+    camera = read_run(paper_run).meta.camera
+    gray = noisy_frames[2]
+    colour = np.dstack([gray, np.roll(gray, 3, axis=0), 255 - gray])
+    band = TornBand(100, 220, -7)
+    torn = colour.copy()
+    torn[band.v0:band.v1] = np.roll(colour[band.v0:band.v1], band.shift_px, axis=1)
+    torn_gray = torn[:, :, 0]
+    found = find_torn_band(torn_gray)
+    assert found == band
+    np.testing.assert_array_equal(shift_back(torn, found), colour)
+    np.testing.assert_array_equal(shift_back(torn_gray, found), gray)
+    feats = OrbExtractor(camera).extract(torn)  # from the colour image
+    assert feats.torn_band == band
+    np.testing.assert_array_equal(feats.as_seen(torn), colour)
+    assert OrbExtractor(camera).extract(colour).as_seen(colour) is colour

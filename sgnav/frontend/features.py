@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sgnav.camera import CameraModel
-from sgnav.frontend.tearing import repair_tearing
+from sgnav.frontend.tearing import TornBand, repair_tearing, shift_back
 
 FloatArray = NDArray[np.float64]
 
@@ -52,7 +52,7 @@ class Features:
 
     uv: (N,2) distorted pixels as detected; uv_ideal: (N,2) undistorted pixels (same K,
     no distortion); descriptors: (N,32) uint8; octave: (N,) pyramid level; size: (N,);
-    torn_rows: rows of a torn band shifted back before detection (0: none).
+    torn_band: the torn band shifted back before detection, if any.
     """
 
     uv: FloatArray
@@ -60,10 +60,20 @@ class Features:
     descriptors: NDArray[np.uint8]
     octave: NDArray[np.int32]
     response: FloatArray
-    torn_rows: int = 0
+    torn_band: TornBand | None = None
 
     def __len__(self) -> int:
         return int(self.uv.shape[0])
+
+    @property
+    def torn_rows(self) -> int:
+        """Rows of the torn band shifted back before detection (0: none)."""
+        return 0 if self.torn_band is None else self.torn_band.v1 - self.torn_band.v0
+
+    def as_seen(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """``image`` (grey or colour) as these features saw it: with their torn band
+        shifted back (what a viewer shows under them and the ground classifier reads)."""
+        return image if self.torn_band is None else shift_back(image, self.torn_band)
 
     @staticmethod
     def empty() -> Features:
@@ -109,10 +119,9 @@ class OrbExtractor:
     def extract(self, image: NDArray[np.uint8]) -> Features:
         """Features of a grayscale or BGR image of the camera's size."""
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        torn_rows = 0
+        band = None
         if self.config.repair_tearing:
             gray, band = repair_tearing(gray)
-            torn_rows = 0 if band is None else band.v1 - band.v0
         kps = self._orb.detect(gray, None)
         if len(kps) < self.n_features:
             kps = self._orb_low.detect(gray, None)
@@ -128,7 +137,7 @@ class OrbExtractor:
         if self.config.level_offset:
             uv += level_offset_px(octave, self.config.scale_factor)[:, None]
         return Features(uv, self.camera.undistort_to_pixels(uv), desc, octave, response,
-                        torn_rows)
+                        band)
 
     def _bucket(self, kps: list[cv2.KeyPoint]) -> list[cv2.KeyPoint]:
         """Keep the strongest corners of each cell, with a fair share per cell; the

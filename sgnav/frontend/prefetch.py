@@ -29,6 +29,7 @@ import numpy as np
 from sgnav.camera import CameraModel
 from sgnav.errors import RunLogError
 from sgnav.frontend.features import Features, OrbConfig, OrbExtractor
+from sgnav.frontend.tearing import TornBand
 from sgnav.io.runlog import EVENTS_FILE, RunLog, load_image_file
 
 log = logging.getLogger(__name__)
@@ -103,7 +104,8 @@ def _write_frame(out: IO[bytes], frame: Frame) -> None:
     header: dict[str, Any] = {"status": "frame", "ms": frame.extract_ms}
     if frame.features is not None:
         arrays = {name: getattr(frame.features, name) for name in _FEATURE_ARRAYS}
-        header["torn_rows"] = frame.features.torn_rows
+        band = frame.features.torn_band
+        header["torn_band"] = None if band is None else [band.v0, band.v1, band.shift_px]
     if frame.image is not None:
         arrays["image"] = frame.image
     header["arrays"] = list(arrays)
@@ -148,8 +150,9 @@ def _read_frame(stream: IO[bytes]) -> Frame | RunLogError | None:
     arrays = {name: _read_array(stream) for name in header["arrays"]}
     feats = None
     if "uv" in arrays:
+        band = header["torn_band"]
         feats = Features(*(arrays[name] for name in _FEATURE_ARRAYS),
-                         torn_rows=int(header["torn_rows"]))
+                         torn_band=None if band is None else TornBand(*(int(x) for x in band)))
     error = _error_from(header["error"]) if "error" in header else None
     return Frame(arrays.get("image"), feats, error, float(header["ms"]))
 

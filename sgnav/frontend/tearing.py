@@ -175,6 +175,13 @@ def repair_tearing(gray: NDArray[np.uint8], config: TearConfig = TearConfig()
     band = find_torn_band(gray, config)
     if band is None:
         return gray, None
-    out = gray.copy()
-    out[band.v0:band.v1] = np.roll(gray[band.v0:band.v1], -band.shift_px, axis=1)
-    return out, band
+    return shift_back(gray, band), band
+
+
+def shift_back(image: NDArray[np.uint8], band: TornBand) -> NDArray[np.uint8]:
+    """A copy of ``image`` (grey, or colour with the channels last) with the rows of
+    ``band`` rolled back by its shift, as ``repair_tearing`` does before detection (the
+    picture that a viewer or the ground classifier should see with those features)."""
+    out = image.copy()
+    out[band.v0:band.v1] = np.roll(image[band.v0:band.v1], -band.shift_px, axis=1)
+    return out
