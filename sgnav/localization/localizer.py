@@ -151,9 +151,6 @@ class _LandmarkTable:
         self.size = n
         return first
 
-    def __contains__(self, lm: int) -> bool:
-        return 0 <= lm < self.size
-
 
 @dataclass
 class FrameResult:
@@ -706,7 +703,7 @@ class Localizer:
         """Observe already-mapped landmarks in keyframe ``kf`` (pose known)."""
         rec = self._kfs[kf]
         seen = set(rec.lm_of_kp[rec.lm_of_kp >= 0].tolist())
-        ids = [i for i in self.smoother.landmarks if i in self._lms and i not in seen]
+        ids = [i for i in self.smoother.landmarks if i not in seen]
         if not ids:
             return 0
         P = self.smoother.landmark_positions(ids)
