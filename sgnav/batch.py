@@ -111,16 +111,11 @@ def run_localization(run: RunLog, config: BatchConfig) -> tuple[LocalizerConfig,
     ``meta.json`` states for its source under ``localization.localizer`` (an importer's
     out-of-plane sigmas, floor band, depth limits), then the ablation switches. Also
     returns ``localization.odometry_noise`` (OdometryNoise fields) if stated."""
-    loc = run.meta.extra.get("localization")
+    loc = _stated_localization(run)
     where = run.run_dir / "meta.json"
     cfg = config.localizer
     noise = None
     if loc is not None:
-        if not isinstance(loc, dict):
-            raise RunLogError("localization must be a JSON object", where)
-        unknown = sorted(k for k in loc if k not in ("localizer", "odometry_noise", "note"))
-        if unknown:
-            raise RunLogError(f"unknown key localization.{unknown[0]}", where)
         if "localizer" in loc:
             if not isinstance(loc["localizer"], dict):
                 raise RunLogError("localization.localizer must be a JSON object", where)
@@ -141,7 +136,33 @@ def run_localization(run: RunLog, config: BatchConfig) -> tuple[LocalizerConfig,
         log.warning("no floor prior and no known initial motion: the odometry's speed "
                     "scale is not observable and is not calibrated")
         cfg = replace(cfg, calibrate_speed_scale=False)
-    return matched_to_orb(cfg, config.orb), noise
+    return matched_to_orb(cfg, run_orb(run, config)), noise
+
+
+def _stated_localization(run: RunLog) -> dict[str, Any] | None:
+    """meta.json's ``localization`` object, its keys checked, if the run has one."""
+    loc = run.meta.extra.get("localization")
+    where = run.run_dir / "meta.json"
+    if loc is None:
+        return None
+    if not isinstance(loc, dict):
+        raise RunLogError("localization must be a JSON object", where)
+    unknown = sorted(k for k in loc if k not in ("localizer", "odometry_noise", "orb", "note"))
+    if unknown:
+        raise RunLogError(f"unknown key localization.{unknown[0]}", where)
+    return loc
+
+
+def run_orb(run: RunLog, config: BatchConfig) -> OrbConfig:
+    """The ORB settings for ``run``: the batch config's, with what meta.json states
+    under ``localization.orb`` (importers turn the torn-band repair off)."""
+    loc = _stated_localization(run)
+    if loc is None or "orb" not in loc:
+        return config.orb
+    where = run.run_dir / "meta.json"
+    if not isinstance(loc["orb"], dict):
+        raise RunLogError("localization.orb must be a JSON object", where)
+    return _updated(config.orb, loc["orb"], where, "localization.orb.")
 
 
 def matched_to_orb(cfg: LocalizerConfig, orb: OrbConfig) -> LocalizerConfig:
@@ -211,7 +232,7 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
     loc_cfg, stated_noise = run_localization(run, config)
     noise = odometry_noise(run, gait, config, stated_noise)
     localizer = Localizer(camera, run.meta.T_body_cam, noise, loc_cfg)
-    extractor = OrbExtractor(camera, config.orb)
+    extractor = OrbExtractor(camera, run_orb(run, config))
     frame_ms: list[float] = []
     latency_ms: list[float] = []
     update_ms: list[float] = []

@@ -133,6 +133,30 @@ def test_unreadable_frame_counts_as_lost(short_run, tmp_path):
     assert r["frames"] == 12 + 3
 
 
+def test_a_run_can_turn_the_tear_repair_off(short_run, tmp_path):
+    """meta.json's localization.orb (as importers write it) sets the ORB extractor's
+    options: a torn frame is repaired by default and left alone with the repair off;
+    an unknown option is an error naming it."""
+    import cv2
+
+    run = tmp_path / "torn"
+    shutil.copytree(short_run, run)
+    path = run / "frames" / "000006.png"
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image[150:300] = np.roll(image[150:300], 9, axis=1)
+    cv2.imwrite(str(path), image)
+    assert run_batch(run, tmp_path / "on", BatchConfig())["frames_torn"] == 1
+    meta_path = run / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta["localization"] = {"orb": {"repair_tearing": False}}
+    meta_path.write_text(json.dumps(meta))
+    assert run_batch(run, tmp_path / "off", BatchConfig())["frames_torn"] == 0
+    meta["localization"] = {"orb": {"repair_tears": False}}
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(RunLogError, match="localization.orb.repair_tears"):
+        run_batch(run, tmp_path / "bad", BatchConfig())
+
+
 @pytest.mark.parametrize("worker", [PrefetchWorker.PROCESS, PrefetchWorker.THREAD])
 def test_prefetch_gives_the_same_results(short_run, tmp_path, worker):
     """Decoding and extracting frames ahead in a worker changes timings only."""

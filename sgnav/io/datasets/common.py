@@ -228,6 +228,9 @@ def localization_settings(terrain: str, camera_height_m: float) -> dict[str, Any
         raise DatasetError(f"unknown terrain {terrain!r} (known: {', '.join(Terrain.ALL)})")
     settings = _terrain_settings(terrain, float(camera_height_m))
     settings["localizer"]["backend"] = {"pixel_sigma_px": IMPORT_PIXEL_SIGMA_PX}
+    # A dataset's digital camera does not tear as the robot's analog link does: no search
+    # for a torn band (1.7 ms a frame, and a rare false one at a strong horizontal edge).
+    settings["orb"] = {"repair_tearing": False}
     return settings
 
 
