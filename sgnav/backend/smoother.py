@@ -25,6 +25,7 @@ import numpy as np
 from gtsam.symbol_shorthand import B, L, S, X
 from numpy.typing import NDArray
 
+from sgnav.arrays import grown
 from sgnav.errors import LocalizationError
 
 log = logging.getLogger(__name__)
@@ -244,10 +245,10 @@ class Smoother:
         return fid
 
     def _store_projection(self, fid: int, f: _Factor) -> None:
-        self._f_kf = _grown(self._f_kf, fid, 4096, -1)
-        self._f_lm = _grown(self._f_lm, fid, 4096, -1)
-        self._f_uv = _grown(self._f_uv, fid, 4096)
-        self._f_level = _grown(self._f_level, fid, 4096)
+        self._f_kf = grown(self._f_kf, fid, 4096, -1)
+        self._f_lm = grown(self._f_lm, fid, 4096, -1)
+        self._f_uv = grown(self._f_uv, fid, 4096)
+        self._f_level = grown(self._f_level, fid, 4096)
         self._f_kf[fid] = f.kf
         self._f_lm[fid] = f.lm
         self._f_uv[fid] = f.uv
@@ -540,9 +541,9 @@ class Smoother:
             self._estimate_stale = False
 
     def _grow_landmark_arrays(self, lm: int) -> None:
-        self._lm_xyz = _grown(self._lm_xyz, lm, 1024)
-        self._lm_known = _grown(self._lm_known, lm, 1024)
-        self._lm_active = _grown(self._lm_active, lm, 1024)
+        self._lm_xyz = grown(self._lm_xyz, lm, 1024)
+        self._lm_known = grown(self._lm_known, lm, 1024)
+        self._lm_active = grown(self._lm_active, lm, 1024)
 
     def _store_landmarks(self, ids: NDArray[np.int64], xyz: FloatArray) -> None:
         """Mirror estimated landmark positions (N,3) of landmarks ``ids`` (N,)."""
@@ -596,12 +597,18 @@ class Smoother:
                               np.array(lm_xyz, dtype=float).reshape(-1, 3))
         self._estimate_stale = True
 
-    def _active_graph(self) -> tuple[gtsam.NonlinearFactorGraph, list[int]]:
+    def _active_graph(self, relinearize_at: gtsam.Values | None = None
+                      ) -> tuple[gtsam.NonlinearFactorGraph, list[int]]:
+        """The active factors and their ids; with ``relinearize_at``, the factors kept
+        linearized (``_Factor.exact``) linearized again at those values."""
         graph = gtsam.NonlinearFactorGraph()
         ids = []
         for fid, f in enumerate(self._factors):
             if f.active:
-                graph.add(f.factor)
+                if relinearize_at is not None and f.exact is not None:
+                    graph.add(self._linearized(f.exact, f.keys, relinearize_at))
+                else:
+                    graph.add(f.factor)
                 ids.append(fid)
         return graph, ids
 
@@ -743,11 +750,7 @@ class Smoother:
         for rnd in range(rounds):
             # The odometry factors linearized online (at each keyframe's first guess) are
             # linearized again here, at this round's starting estimate.
-            graph = gtsam.NonlinearFactorGraph()
-            for f in self._factors:
-                if f.active:
-                    graph.add(f.factor if f.exact is None else
-                              self._linearized(f.exact, f.keys, self._estimate))
+            graph, _ = self._active_graph(relinearize_at=self._estimate)
             values = gtsam.Values()
             graph_keys = set(graph.keyVector())
             for key in self._estimate.keys():
@@ -866,16 +869,6 @@ _CHR_SHIFT = 56
 _INDEX_MASK = (1 << _CHR_SHIFT) - 1
 _X_CHR = ord("x")
 _L_CHR = ord("l")
-
-
-def _grown(a: NDArray, index: int, minimum: int, fill: float = 0) -> NDArray:
-    """``a`` with row ``index`` in it: extended along its first axis by doubling (to at
-    least ``minimum`` rows), the new rows ``fill``; ``a`` itself when it has the row."""
-    n = a.shape[0]
-    if index < n:
-        return a
-    m = max(index + 1, 2 * n, minimum)
-    return np.concatenate([a, np.full((m - n,) + a.shape[1:], fill, a.dtype)])
 
 
 def _floor_kernel(tukey_c: float | None) -> gtsam.noiseModel.mEstimator.Base:

@@ -18,6 +18,7 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
+from sgnav.arrays import grown
 from sgnav.backend.odometry import OdometryNoise, Segment, between_covariance, compose_segments
 from sgnav.backend.smoother import BackendConfig, Smoother
 from sgnav.camera import CameraModel
@@ -140,13 +141,10 @@ class _LandmarkTable:
         """New landmarks with these descriptors (N,32); returns the first one's id (the
         others follow in order)."""
         first, n = self.size, self.size + descriptors.shape[0]
-        if n > self.descriptor.shape[0]:
-            m = max(n, 2 * self.descriptor.shape[0], 1024)
-            grow = m - self.descriptor.shape[0]
-            self.descriptor = np.concatenate([self.descriptor, np.zeros((grow, 32), np.uint8)])
-            self.visible = np.concatenate([self.visible, np.zeros(grow, np.int64)])
-            self.found = np.concatenate([self.found, np.zeros(grow, np.int64)])
-            self.culled = np.concatenate([self.culled, np.zeros(grow, bool)])
+        self.descriptor = grown(self.descriptor, n - 1, 1024)
+        self.visible = grown(self.visible, n - 1, 1024)
+        self.found = grown(self.found, n - 1, 1024)
+        self.culled = grown(self.culled, n - 1, 1024)
         self.descriptor[first:n] = descriptors
         self.size = n
         return first
