@@ -515,3 +515,50 @@ def _key_list(keys: gtsam.KeyList) -> list[int]:
         out.append(copy.front())
         copy.pop_front()
     return out
+
+
+def _three_keyframes(sm: Smoother) -> list[np.ndarray]:
+    poses = [planar_pose(0.04 * k, 0.01 * k, 0.05 * k) for k in range(3)]
+    for kf, T in enumerate(poses):
+        sm.add_keyframe(kf, T, prior=True)
+    return poses
+
+
+def _pixel(T_world_body: np.ndarray, p: np.ndarray) -> np.ndarray:
+    from sgnav.frontend.triangulation import project
+
+    uv, _ = project(CAMERA.K, np.linalg.inv(T_world_body @ T_BODY_CAM), p[None])
+    return uv[0]
+
+
+def test_a_merged_duplicate_landmark_solves_as_one():
+    """Landmark 1 is landmark 0 seen again (keyframes 1 and 2; 0 was seen in 0 and 1):
+    merged, landmark 0 gets keyframe 2's observation (keyframe 1's is one it has), 1 is
+    retired, and the batch solution is that of the graph with one landmark seen in all
+    three keyframes."""
+    from sgnav.errors import LocalizationError
+
+    rng = np.random.default_rng(5)
+    points = np.c_[rng.uniform(0.3, 0.6, 6), rng.uniform(-0.1, 0.1, 6), rng.uniform(0, 0.1, 6)]
+    merged, ref = Smoother(CAMERA.K, T_BODY_CAM), Smoother(CAMERA.K, T_BODY_CAM)
+    poses = _three_keyframes(merged)
+    _three_keyframes(ref)
+    for j, p in enumerate(points):
+        uv = [_pixel(T, p) + rng.normal(0, 0.5, 2) for T in poses]
+        guess = p + rng.normal(0, 0.01, 3)
+        ref.add_landmark(j, guess, [(0, uv[0]), (1, uv[1]), (2, uv[2])])
+        merged.add_landmark(2 * j, guess, [(0, uv[0]), (1, uv[1])])
+        merged.add_landmark(2 * j + 1, guess + 0.005, [(1, uv[1]), (2, uv[2])])
+    for sm in (merged, ref):
+        sm.update()
+    for j in range(len(points)):
+        assert merged.merge_landmark(2 * j, 2 * j + 1) == 1
+    with pytest.raises(LocalizationError):
+        merged.merge_landmark(0, 1)
+    assert merged.landmarks == {2 * j for j in range(len(points))}
+    assert list(merged.observation_counts(sorted(merged.landmarks))) == [3] * len(points)
+    merged.optimize_batch()
+    ref.optimize_batch()
+    assert np.allclose(merged.landmark_positions(sorted(merged.landmarks)),
+                       ref.landmark_positions(list(range(len(points)))), atol=1e-7)
+

@@ -743,8 +743,12 @@ class Smoother:
 
         Returns the graph's error at the start (the online estimate) and at the end of
         each round (``error_start``, ``error_round1``, ...) and ``factors_dropped``."""
-        if self._pending.graph.size() or self._pending.values.size():
+        if self._pending.values.size():
             self.update()
+        # Factors added since the last update on variables already estimated (a batch
+        # re-association's observations and merges) enter the batch graph from
+        # self._factors, and iSAM2 is not run on them.
+        self._pending = _Pending()
         self.refresh()
         info: dict[str, float] = {"factors_dropped": 0}
         for rnd in range(rounds):
@@ -788,6 +792,32 @@ class Smoother:
             info["factors_dropped"] += dropped
             log.info("batch round %d: %d factors dropped", rnd + 1, dropped)
         return info
+
+    def flush(self) -> None:
+        """Push whatever is pending into iSAM2 and bring the whole estimate up to date."""
+        if self._pending.graph.size() or self._pending.values.size():
+            self.update()
+        self.refresh()
+
+    def merge_landmark(self, keep: int, gone: int) -> int:
+        """Landmark ``gone`` is landmark ``keep`` seen again: its observations move to
+        ``keep`` (but in keyframes that already observe ``keep``) and ``gone`` is
+        retired. Returns how many observations moved."""
+        if keep == gone or keep not in self.landmarks or gone not in self.landmarks:
+            raise LocalizationError(f"landmarks {keep} and {gone} cannot be merged")
+        have = {f.kf for f in self._active_projections(keep)}
+        moved = [f for f in self._active_projections(gone) if f.kf not in have]
+        for f in moved:
+            assert f.uv is not None
+            self.add_observation(keep, f.kf, f.uv, f.level)
+        self._retire(gone)
+        return len(moved)
+
+    def observations(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """(landmark ids (N,), keyframe ids (N,)) of the active projection factors."""
+        fids = np.array([fid for fid, f in enumerate(self._factors)
+                         if f.active and f.kind == "proj"], dtype=np.int64)
+        return self._f_lm[fids].copy(), self._f_kf[fids].copy()
 
     # -- queries -------------------------------------------------------------------------
     def has_pose(self, kf: int) -> bool:
