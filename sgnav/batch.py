@@ -276,7 +276,7 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
                                       feats.uv if feats is not None else None))
     batch_solver = None
     if config.solver is Solver.BATCH:
-        batch_solver = localizer.smoother.optimize_batch()
+        batch_solver = localizer.optimize_batch()
     ts, T_world_cam = localizer.trajectory_cam()
     est = Trajectory(ts, T_world_cam)
     write_tum(out / "trajectory.tum", est)

@@ -39,6 +39,14 @@ class SyntheticRun:
         """``level_factor``: each point is found at a fixed pyramid level (0 to
         levels - 1) and located to ``pixel_sigma * level_factor**level`` pixels, as an
         ORB keypoint; None: every point at level 0 with ``pixel_sigma``."""
+        return self.features_of_points(i, rng, n, pixel_sigma, flip_prob, level_factor,
+                                       levels)[0]
+
+    def features_of_points(self, i: int, rng: np.random.Generator, n: int = 1000,
+                           pixel_sigma: float = 0.7, flip_prob: float = 0.03,
+                           level_factor: float | None = None, levels: int = 8
+                           ) -> tuple[Features, np.ndarray]:
+        """``features`` and the index (N,) into ``points`` of each keypoint's point."""
         T_cw = np.linalg.inv(self.T_world_body[i] @ T_BODY_CAM)
         pc = self.points @ T_cw[:3, :3].T + T_cw[:3, 3]
         ok = pc[:, 2] > 0.03
@@ -55,7 +63,7 @@ class SyntheticRun:
         d = self.descriptors[idx].copy()
         flips = (rng.random(d.shape) < flip_prob) * rng.integers(1, 256, d.shape)
         d ^= flips.astype(np.uint8)
-        return Features(uvn, uvn.copy(), d, octave, np.ones(idx.size))
+        return Features(uvn, uvn.copy(), d, octave, np.ones(idx.size)), idx
 
 
 def make_run(n_frames: int, seed: int = 0, speed_scale: float = 1.05,

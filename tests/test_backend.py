@@ -562,3 +562,48 @@ def test_a_merged_duplicate_landmark_solves_as_one():
     assert np.allclose(merged.landmark_positions(sorted(merged.landmarks)),
                        ref.landmark_positions(list(range(len(points)))), atol=1e-7)
 
+
+def test_reassociation_finds_points_again_and_keeps_them_apart():
+    """On the synthetic run (where each keypoint's point is known), the online pass
+    leaves points mapped twice and keypoints of mapped points unused. Re-association
+    adds observations and merges duplicates, and mixes no points: every descriptor is
+    given to two points (a repeated texture), so that only the geometry tells them apart
+    (with a 25 px window, no position check on merges and a looser descriptor limit,
+    landmarks of two points went 1 -> 3)."""
+    import collections
+
+    run = make_run(40, seed=2)
+    half = len(run.descriptors) // 2
+    run.descriptors[half:2 * half] = run.descriptors[:half]
+    rng = np.random.default_rng(102)
+    loc = Localizer(CAMERA, T_BODY_CAM, NOISE)
+    point_of = {}
+    for i, inp in enumerate(run.inputs):
+        feats, idx = run.features_of_points(i, rng)
+        loc.process(inp, feats)
+        point_of[inp.index] = idx
+
+    def census() -> tuple[int, int, int]:
+        """(observations, landmarks of more than one point, landmarks beyond one per
+        point) over the graph's landmarks."""
+        points: dict[int, set[int]] = collections.defaultdict(set)
+        n_obs = 0
+        for rec in loc._kfs.values():
+            for kp in np.nonzero(rec.lm_of_kp >= 0)[0]:
+                lm = int(rec.lm_of_kp[kp])
+                if lm in loc.smoother.landmarks:
+                    points[lm].add(int(point_of[rec.frame][kp]))
+                    n_obs += 1
+        mixed = sum(len(p) > 1 for p in points.values())
+        return n_obs, mixed, len(points) - len(set().union(*points.values()))
+
+    loc.smoother.flush()
+    obs0, mixed0, extra0 = census()
+    found = loc.reassociate()
+    obs1, mixed1, extra1 = census()
+    assert mixed1 <= mixed0 <= 2, (mixed0, mixed1)  # 1 and 1 here
+    assert extra0 > 100, extra0  # 781 here
+    # each merge leaves one landmark fewer for the same points (287 here)
+    assert found["merged_landmarks"] == extra0 - extra1 > 0.3 * extra0, found
+    # 28003 + 8315: a merge drops the observation in a keyframe that sees both
+    assert 0.2 * obs0 < obs1 - obs0 <= found["reassociated_observations"], (obs0, obs1)

@@ -86,14 +86,47 @@ def test_batch_solver_lowers_the_graph_error(paper_run, paper_result, tmp_path):
     lm = run_batch(paper_run, tmp_path / "lm", BatchConfig(solver=Solver.BATCH))
     assert lm["solver"] == "batch"
     info = lm["batch_solver"]
-    assert info["error_round1"] < info["error_start"], info  # 1159.6 -> 1144.0 here
-    assert info["error_round2"] <= info["error_round1"], info
-    # Issue 5 asks for LM's ATE <= iSAM2's. Here LM 1.06 mm, iSAM2 1.12 mm (2 px pixel
-    # sigma; at 1 px 1.81 against 1.36); over the 52 runs of tools/eval_localization.py
-    # (docs/localization.md, "Batch and iSAM2") LM is better in sum but per run either
-    # may win, so what is asserted: LM's trajectory stays metric and close to iSAM2's.
+    assert info["reassociation_passes"] == len(info["passes"]) >= 1
+    # here 775.0 -> 351.2 -> 351.2, 375.6 -> 354.9 -> 354.9, 359.3 -> 356.0 -> 356.0:
+    # each pass starts above the last one's end with the observations it added. Round 2
+    # relinearizes the odometry factors at round 1's estimate: its graph differs from
+    # round 1's by that, and its error may end a little above (5e-8 of it in the third
+    # pass here).
+    for solve in info["passes"]:
+        assert solve["error_round1"] < solve["error_start"], info
+        assert solve["error_round2"] <= solve["error_round1"] * (1 + 1e-6), info
+    assert info["error_end"] == info["passes"][-1]["error_round2"]
+    # Issue 5 asks for LM's ATE <= iSAM2's. Here LM 1.01 mm (with the re-association;
+    # 1.06 without), iSAM2 1.05 mm. Over the 85 runs of tools/eval_localization.py
+    # (docs/localization.md, "Batch and iSAM2") LM is better in sum and on most runs,
+    # not on all; what is asserted here: LM's trajectory stays metric and close to
+    # iSAM2's (and test_batch_reassociation_closes_the_loop, where it must be better).
     assert lm["ate_rmse_m"] <= 0.001 * lm["path_length_m"], lm
     assert lm["ate_rmse_m"] <= 2.0 * isam["ate_rmse_m"], (lm["ate_rmse_m"], isam["ate_rmse_m"])
+
+
+def test_batch_reassociation_closes_the_loop(tmp_path_factory):
+    """Around the `loop` scenario's circle one and a half times (100 cycles): online,
+    the second lap maps the boxes afresh; the batch solve's re-association finds the
+    first lap's landmarks again. Measured: 0.89 mm against 3.10 without it (iSAM2
+    3.16), 4 passes, 1046 landmarks merged (3557 left of 4603)."""
+    from dataclasses import replace
+
+    from sgnav.localization.localizer import LocalizerConfig
+
+    run = tmp_path_factory.mktemp("sim") / "loop"
+    run_scripted(load_scenario("loop"), run, seed=0, cycles=100)
+    out = tmp_path_factory.mktemp("res")
+    isam = run_batch(run, out / "isam2", BatchConfig())
+    plain = run_batch(run, out / "plain", BatchConfig(
+        solver=Solver.BATCH, localizer=replace(LocalizerConfig(), reassociate_passes=0)))
+    full = run_batch(run, out / "full", BatchConfig(solver=Solver.BATCH))
+    assert plain["batch_solver"]["reassociation_passes"] == 0
+    info = full["batch_solver"]
+    assert info["reassociation_passes"] >= 2 and info["merged_landmarks"] > 0, info
+    assert full["ate_rmse_m"] <= 0.5 * plain["ate_rmse_m"], (full, plain)
+    assert full["ate_rmse_m"] <= 0.5 * isam["ate_rmse_m"], (full, isam)
+    assert full["landmarks"] < plain["landmarks"]
 
 
 def test_rf_camera_noise_does_not_crash(tmp_path, paper_result):
