@@ -132,9 +132,10 @@ def test_batch_reassociation_closes_the_loop(tmp_path_factory):
 def test_rf_camera_noise_does_not_crash(tmp_path, paper_result):
     """The radio link's noise (dropouts, tears, snow, bleed) on three seeds: no crash,
     every frame reported, and the ATE summed over the seeds within 2x the clean runs'.
-    Per seed (mm, clean / rf, torn bands shifted back): 1.12 / 2.01, 1.05 / 2.79, 1.57 /
-    2.29: 1.8x, 2.7x, 1.5x (seeds 3-8: 1.05x, 1.4x, 0.7x, 1.3x, 1.0x, 1.3x), summed 1.9x;
-    without the repair 1.5x, 2.0x, 1.9x (seed 4 4.0x), summed 1.8x."""
+    Per seed (mm, clean / rf, torn bands shifted back; 2026-12-20): 1.05 / 2.02, 1.04 /
+    2.82, 1.54 / 2.16: 1.9x, 2.7x, 1.4x (seeds 3-8: 1.0x, 1.4x, 0.7x, 1.2x, 0.9x, 1.3x),
+    summed 1.93x (seed 1: its lost frame 43, docs/localization.md); on 2026-12-17,
+    without the repair, 1.5x, 2.0x, 1.9x (seed 4 4.0x), summed 1.8x."""
     _, clean0 = paper_result
     assert clean0["frames_torn"] == 0
     clean, noisy = [clean0["ate_rmse_m"]], []
