@@ -777,7 +777,7 @@ class Smoother:
             self._estimate_stale = False  # LM's solution now stands for the whole graph
             if rnd + 1 == rounds:
                 break
-            fids = [i for i, f in enumerate(self._factors) if f.kind == "proj" and f.active]
+            fids = self._active_projection_ids()
             bad = self._outliers(fids)
             touched: set[int] = set()
             for fid, is_bad in zip(fids, bad, strict=True):
@@ -815,8 +815,7 @@ class Smoother:
 
     def observations(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """(landmark ids (N,), keyframe ids (N,)) of the active projection factors."""
-        fids = np.array([fid for fid, f in enumerate(self._factors)
-                         if f.active and f.kind == "proj"], dtype=np.int64)
+        fids = np.array(self._active_projection_ids(), dtype=np.int64)
         return self._f_lm[fids].copy(), self._f_kf[fids].copy()
 
     # -- queries -------------------------------------------------------------------------
@@ -845,6 +844,10 @@ class Smoother:
         if idx.size and (idx.max() >= self._lm_known.size or not self._lm_known[idx].all()):
             raise LocalizationError("a landmark asked for is not in the estimate")
         return self._lm_xyz[idx].copy()
+
+    def _active_projection_ids(self) -> list[int]:
+        """Factor ids of every projection factor still in the graph."""
+        return [fid for fid, f in enumerate(self._factors) if f.kind == "proj" and f.active]
 
     def _active_projections(self, lm: int) -> list[_Factor]:
         """Landmark ``lm``'s projection factors still in the graph."""

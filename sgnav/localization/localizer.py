@@ -323,8 +323,8 @@ class Localizer:
         # the view that created each landmark: its first observing keyframe
         first_kf = np.full(ids.size, np.iinfo(np.int64).max)
         np.minimum.at(first_kf, row[obs_lm], obs_kf)
-        centre = {kf: (sm.pose(kf) @ self.T_body_cam)[:3, 3] for kf in self._kf_order}
-        ref_ray = P - np.array([centre[int(kf)] for kf in first_kf])
+        T_world_cam = {kf: sm.pose(kf) @ self.T_body_cam for kf in self._kf_order}
+        ref_ray = P - np.array([T_world_cam[int(kf)][:3, 3] for kf in first_kf])
         ref_len = np.linalg.norm(ref_ray, axis=1)
         seen = np.zeros(ids.size, dtype=bool)
         by_kf = np.argsort(obs_kf, kind="stable")
@@ -338,9 +338,8 @@ class Localizer:
             feats = rec.features
             if not len(feats):
                 continue
-            T_world_cam = sm.pose(kf) @ self.T_body_cam
-            uv, z = project(self.K, np.linalg.inv(T_world_cam), P)
-            ray = P - centre[kf]
+            uv, z = project(self.K, np.linalg.inv(T_world_cam[kf]), P)
+            ray = P - T_world_cam[kf][:3, 3]
             length = np.linalg.norm(ray, axis=1)
             seen[:] = False
             seen[row[obs_lm[by_kf[a:b]]]] = True
