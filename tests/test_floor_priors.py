@@ -1,6 +1,8 @@
 """Floor priors on a fitted plane: which new landmarks get one, on which plane, and what
 the prior holds them to."""
 
+from dataclasses import replace
+
 import gtsam
 import numpy as np
 import pytest
@@ -78,6 +80,26 @@ def test_the_nominal_band_takes_the_far_road_for_not_floor_and_the_fit_does_not(
     by_fit = fitted.plan(0, pts, np.eye(4), np.zeros((0, 3))).sigma_m > 0
     assert not by_band[far_road].any()
     assert by_fit[far_road].mean() > 0.7
+
+
+def test_points_of_one_fitted_plane_share_its_error_and_weigh_as_one_measurement():
+    rng = np.random.default_rng(13)
+    pts, _ = _road_and_clutter(rng)
+    rig = _rig()
+    plain = FloorPriors(rig, _config(True), Smoother(rig.K, rig.T_body_cam))
+    cfg = _config(True)
+    shared = FloorPriors(rig, LocalizerConfig(floor=replace(cfg.floor, plane_sigma_frac=0.03)),
+                         Smoother(rig.K, rig.T_body_cam))
+    a = plain.plan(0, pts, np.eye(4), np.zeros((0, 3))).sigma_m
+    b = shared.plan(0, pts, np.eye(4), np.zeros((0, 3))).sigma_m
+    on = a > 0
+    assert np.array_equal(on, b > 0) and on.sum() > 100  # the same points, other weights
+    # the plane's points together carry at most the information of one height
+    # measurement of 3 % of the mount's height: sum(1 / sigma^2) <= 1 / sigma_plane^2
+    info = np.sum(1.0 / b[on] ** 2)
+    assert info <= 1.0 / (0.03 * HEIGHT_M) ** 2
+    assert info > 0.8 / (0.03 * HEIGHT_M) ** 2  # and nearly that: the points' own are small
+    assert np.sum(1.0 / a[on] ** 2) > 50 * info  # as independent points, far more
 
 
 def test_plane_factor_error_and_jacobians():

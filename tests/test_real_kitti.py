@@ -55,8 +55,8 @@ def _dead_reckoning_ate_m(run_dir: Path) -> float:
 
 
 @pytest.mark.parametrize("seq, speed_bias, max_fraction_of_dr", [
-    ("kitti06_000-050", -0.05, 0.5),  # measured: 0.31 m against 1.03 m, none lost
-    ("kitti01_000-050", 0.03, 1.0),  # the on-ramp: 0.30 m against 0.32 m, 1 lost
+    ("kitti06_000-050", -0.05, 0.5),  # measured: 0.33 m against 1.03 m, none lost
+    ("kitti01_000-050", 0.03, 0.85),  # the on-ramp: 0.22 m against 0.32 m, 1 lost
 ])
 def test_batch_on_real_footage_is_metric_and_ahead_of_dead_reckoning(
         tmp_path, seq, speed_bias, max_fraction_of_dr):
@@ -66,6 +66,9 @@ def test_batch_on_real_footage_is_metric_and_ahead_of_dead_reckoning(
     assert report["frames_tracked"] >= 0.95 * report["frames"]  # started at frame 1 or 2
     assert abs(report["scale_factor"] - 1.0) < 0.03  # the odometry's bias is not the map's
     assert report["ate_rmse_m"] < max_fraction_of_dr * _dead_reckoning_ate_m(run_dir)
+    # the speed scale is estimated, the floor its metric source: true / odometry is
+    # 1 / (1 + bias), found within 3 % (the road's plane is known to a few percent)
+    assert report["odometry_speed_scale"] == pytest.approx(1.0 / (1.0 + speed_bias), rel=0.03)
     floor = report["floor_evidence"]
     assert floor["floors_found"] > 0.8 * floor["fits_tried"]
     assert report["scale_sources"]["disagreement"] is None

@@ -93,6 +93,7 @@ class FloorConfig:
     angle_sigma_rad: float = 0.0  # sigma growth with distance: hypot(sigma_m, d * this)
     fit_plane: bool = False  # floor = inliers of a plane fitted to the local map, not the band
     fit: FloorFitConfig = field(default_factory=FloorFitConfig)  # that plane fit
+    plane_sigma_frac: float = 0.0  # a fitted plane's own distance error (of the height; 0: none)
     max_scale_disagreement: float = 0.15  # floor and odometry scales may differ this much
     min_fits: int = 10  # fitted floors needed before the two scales are compared
 

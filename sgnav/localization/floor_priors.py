@@ -97,7 +97,8 @@ class FloorPriors:
         if fit is None:
             return FloorPlan(kf, np.zeros_like(sigma))
         normal_body, offset_m = self._plane_in_body(fit)
-        return FloorPlan(kf, np.where(fit.inliers[len(map_world):], sigma, 0.0),
+        on_plane = fit.inliers[len(map_world):]
+        return FloorPlan(kf, np.where(on_plane, self._shared_error(sigma, on_plane), 0.0),
                          normal_body, offset_m)
 
     def add(self, plan: FloorPlan, i: int, lm: int, p_world: FloatArray) -> None:
@@ -114,6 +115,16 @@ class FloorPriors:
             self._smoother.add_floor_prior(lm, p_world, sigma)
         else:
             self._smoother.add_floor_prior_in_keyframe(lm, plan.kf, sigma)
+
+    def _shared_error(self, sigma: FloatArray, on_plane: FloatArray) -> FloatArray:
+        """``sigma`` (N,) of the points on one fitted plane widened by the plane's own
+        error, which they all share: n points then weigh as one height measurement of
+        sigma ``plane_sigma_frac`` of the height, not n independent ones (a road's
+        camber and the car's pitch move the whole plane, not a point)."""
+        shared_m = self._config.floor.plane_sigma_frac * self._height_m
+        if shared_m <= 0.0:
+            return sigma
+        return np.sqrt(sigma ** 2 + np.count_nonzero(on_plane) * shared_m ** 2)
 
     def _sigmas(self, p_world: FloatArray, T_world_body: FloatArray) -> FloatArray:
         """(N,) floor-prior sigma (m) of new landmarks at ``p_world`` (N,3), seen from a

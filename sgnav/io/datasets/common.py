@@ -340,11 +340,14 @@ def _terrain_settings(terrain: str, h: float) -> dict[str, Any]:
                               "floor_band_m": 0.1 * h, "floor_sigma_m": 0.03 * h,
                               "floor_max_distance_m": 12.0 * h,
                               "floor_angle_sigma_rad": 0.005,
-                              "floor": {"fit_plane": True},
-                              # the road's plane is known to a few percent only (camber,
-                              # kerbs, the load on the springs): a free speed scale would
-                              # follow its errors, so the odometry stays a scale source
-                              "calibrate_speed_scale": False,
+                              # each keyframe's fitted road is off by a few percent
+                              # (camber, kerbs, the load on the springs), all its
+                              # points together: they weigh as one plane, so the floor
+                              # sets the odometry's one speed scale (nearly constant
+                              # along the run) rather than the map's scale frame by frame
+                              "floor": {"fit_plane": True, "plane_sigma_frac": 0.03},
+                              "calibrate_speed_scale": True,
+                              "scale_walk_sigma": 0.002,
                               "prior": {"max_out_of_plane_m": 0.1 * h,
                                         "max_out_of_plane_rad": 0.05,
                                         "gate_floor_xy_m": 0.05 * h}},
