@@ -61,6 +61,31 @@ def test_compose_covariance_matches_monte_carlo():
     assert cov[0, 1] == pytest.approx(mc[0, 1], abs=0.15 * np.sqrt(mc[0, 0] * mc[1, 1]))
 
 
+def test_a_body_ahead_of_the_non_slipping_point_slips_within_the_allowance():
+    """A car's camera 0.55 m ahead of its rear axle moves sideways by 0.55 m times the
+    angle turned; the allowance (sigma 1 m per radian) adds (1 m * yaw)^2 to the end
+    frame's sideways variance, so that slip is within 1 sigma, and nothing else."""
+    from dataclasses import replace
+
+    from sgnav.geometry import se3_inverse
+
+    segs = [Segment(10.0, -0.45, 0.1)]  # 1 m at -2.6 deg, as on KITTI 01's on-ramp
+    T_axle, cov = compose_segments(segs, NOISE)
+    T_slip, cov_slip = compose_segments(segs, replace(NOISE, lateral_slip_m_per_rad=1.0))
+    assert np.array_equal(T_slip, T_axle)  # the mean motion is the unicycle's
+    yaw = yaw_of(T_axle[:3, :3])
+    added = cov_slip - cov
+    assert added[1, 1] == pytest.approx(yaw ** 2, rel=1e-9)
+    added[1, 1] = 0.0
+    assert np.all(added == 0.0)
+    lever = np.eye(4)
+    lever[0, 3] = 0.55  # the camera, ahead of the axle
+    T_cam = se3_inverse(lever) @ T_axle @ lever
+    sideways = (se3_inverse(T_axle) @ T_cam)[1, 3]
+    assert abs(sideways) > 10 * np.sqrt(cov[1, 1])  # far outside the no-slip sigma
+    assert abs(sideways) < np.sqrt(cov_slip[1, 1])  # within the allowance
+
+
 def test_between_covariance_floors_hold_in_every_direction():
     """One constant command has two noise sources for x, y and yaw: a singular
     covariance. With its diagonal above the floors (large noise fractions), the

@@ -54,12 +54,15 @@ def _dead_reckoning_ate_m(run_dir: Path) -> float:
     return accuracy_report(Trajectory(ts, T_world_cam), truth)["ate_rmse_m"]
 
 
-@pytest.mark.parametrize("seq, speed_bias, max_fraction_of_dr", [
-    ("kitti06_000-050", -0.05, 0.5),  # measured: 0.33 m against 1.03 m, none lost
-    ("kitti01_000-050", 0.03, 0.85),  # the on-ramp: 0.22 m against 0.32 m, 1 lost
+@pytest.mark.parametrize("seq, speed_bias, max_fraction_of_dr, speed_scale_rel", [
+    # measured: 0.35 m against 1.03 m, none lost; speed scale 1.079 against 1.053 (the
+    # fitted road lies 1.57-1.61 m below the camera here, not the stated 1.65 m)
+    ("kitti06_000-050", -0.05, 0.5, 0.03),
+    # the on-ramp: 0.13 m against 0.32 m, 1 lost; speed scale 0.974 against 0.971
+    ("kitti01_000-050", 0.03, 0.5, 0.01),
 ])
 def test_batch_on_real_footage_is_metric_and_ahead_of_dead_reckoning(
-        tmp_path, seq, speed_bias, max_fraction_of_dr):
+        tmp_path, seq, speed_bias, max_fraction_of_dr, speed_scale_rel):
     run_dir = _imported(tmp_path, seq, speed_bias)
     report = run_batch(run_dir, tmp_path / "res")
     assert report["status"] == "ok" and report["frames"] == 51
@@ -67,8 +70,9 @@ def test_batch_on_real_footage_is_metric_and_ahead_of_dead_reckoning(
     assert abs(report["scale_factor"] - 1.0) < 0.03  # the odometry's bias is not the map's
     assert report["ate_rmse_m"] < max_fraction_of_dr * _dead_reckoning_ate_m(run_dir)
     # the speed scale is estimated, the floor its metric source: true / odometry is
-    # 1 / (1 + bias), found within 3 % (the road's plane is known to a few percent)
-    assert report["odometry_speed_scale"] == pytest.approx(1.0 / (1.0 + speed_bias), rel=0.03)
+    # 1 / (1 + bias)
+    assert report["odometry_speed_scale"] == pytest.approx(1.0 / (1.0 + speed_bias),
+                                                           rel=speed_scale_rel)
     floor = report["floor_evidence"]
     assert floor["floors_found"] > 0.8 * floor["fits_tried"]
     assert report["scale_sources"]["disagreement"] is None

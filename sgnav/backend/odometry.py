@@ -34,7 +34,8 @@ class OdometryNoise:
     speed) and turn rate (rad/s), as GAIT.yaml's speed_std_mps and residual_std_rps;
     out-of-plane sigmas per constraint (m, rad); floors on the planar sigmas (m, rad);
     the scatter of the camera's pose in the body frame from one capture to the next
-    (rad, m, per axis; see between_covariance)."""
+    (rad, m, per axis; see between_covariance); the sideways slip allowed per radian
+    turned (m/rad; see compose_segments)."""
 
     speed_std_mps: float
     yaw_rate_std_rps: float
@@ -46,6 +47,7 @@ class OdometryNoise:
     min_sigma_yaw_rad: float = 2e-3
     capture_jitter_rot_rad: float = 0.0
     capture_jitter_trans_m: float = 0.0
+    lateral_slip_m_per_rad: float = 0.0
 
 
 # The least sigma of a planar odometry covariance in any direction, as a fraction of
@@ -61,6 +63,12 @@ def compose_segments(segments: list[Segment], noise: OdometryNoise
     Each segment's speed and turn rate err independently with std ``speed_std_mps``
     (plus ``speed_frac_std`` of the mean speed) and ``yaw_rate_std_rps`` (plus
     ``yaw_rate_frac_std`` of the mean turn rate).
+
+    A unicycle does not slip sideways, but only its axle's midpoint (a car's rear axle)
+    moves so: a body origin ``d`` ahead of it moves sideways by ``d`` times the angle
+    turned, and the odometry's reference point is rarely where the body frame is (a
+    roof camera, a head). With ``d`` unknown, of sigma ``lateral_slip_m_per_rad``, the
+    end frame's sideways variance grows by ``(sigma_d * yaw)^2``.
     """
     if not segments:
         return np.eye(4), np.zeros((3, 3))
@@ -70,7 +78,11 @@ def compose_segments(segments: list[Segment], noise: OdometryNoise
     speed_std = float(np.hypot(noise.speed_std_mps, noise.speed_frac_std * mean_speed))
     rate_std = float(np.hypot(noise.yaw_rate_std_rps, noise.yaw_rate_frac_std * mean_rate))
     T, cov_start = relative_pose_piecewise(rows, speed_std, rate_std)
-    return T, covariance_in_end_frame(T, cov_start)
+    cov = covariance_in_end_frame(T, cov_start)
+    if noise.lateral_slip_m_per_rad > 0.0:
+        yaw = float(np.arctan2(T[1, 0], T[0, 0]))
+        cov[1, 1] += (noise.lateral_slip_m_per_rad * yaw) ** 2
+    return T, cov
 
 
 def between_covariance(cov_xy_yaw: FloatArray, noise: OdometryNoise) -> FloatArray:

@@ -351,7 +351,11 @@ def _terrain_settings(terrain: str, h: float) -> dict[str, Any]:
                               "prior": {"max_out_of_plane_m": 0.1 * h,
                                         "max_out_of_plane_rad": 0.05,
                                         "gate_floor_xy_m": 0.05 * h}},
-                "odometry_noise": {"sigma_z_m": 0.02 * h, "sigma_roll_pitch_rad": 0.015}}
+                # the odometry's non-slipping point (a rear axle) lies up to a metre or
+                # so from the camera: on KITTI 01's on-ramp 0.55 m, 2.5 cm sideways a
+                # frame at 2.6 deg a frame, which a no-slip factor forced into the yaw
+                "odometry_noise": {"sigma_z_m": 0.02 * h, "sigma_roll_pitch_rad": 0.015,
+                                   "lateral_slip_m_per_rad": 0.6 * h}}
     return {"note": "free 6-DoF camera: no planar or floor prior",
             "localizer": {"planar_sigma_z_m": None, "floor_prior": False,
                           "prior": {"max_out_of_plane_m": 10.0 * h,
