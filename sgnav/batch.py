@@ -234,6 +234,7 @@ class _Results:
             "frames_tracked": stats.frames_tracked,
             "frames_lost": stats.frames_lost,
             "frames_rotation_only": stats.frames_rotation_only,
+            "map_restarts": stats.map_restarts,
             "frames_unreadable": timings.unreadable,
             "frames_torn": timings.torn,
             "landmarks": int(len(ids)),

@@ -179,3 +179,13 @@ def yaw_of(R: FloatArray) -> float:
 def planar_pose(x_m: float, y_m: float, yaw_rad: float, z_m: float = 0.0) -> FloatArray:
     """4x4 pose of a frame on the floor at (x, y, z) with heading ``yaw_rad`` about z."""
     return make_se3(rot_z(yaw_rad), np.array([x_m, y_m, z_m]))
+
+
+def per_frame_motion(T_ab: FloatArray, frames: int) -> FloatArray:
+    """The constant motion per frame (4,4) of ``T_ab`` (4,4) made over ``frames``
+    frames: its rotation's angle and its translation divided by ``frames`` (a
+    constant-velocity guess: the rotation and the translation split apart, not the
+    exact screw's n-th root)."""
+    if frames <= 1:
+        return np.array(T_ab, dtype=float)
+    return make_se3(so3_exp(so3_log(T_ab[:3, :3]) / frames), T_ab[:3, 3] / frames)

@@ -126,3 +126,13 @@ def test_project_to_so3_repairs_a_perturbed_rotation(rng):
     repaired = project_to_so3(noisy)
     assert _is_rotation(repaired)
     assert np.abs(repaired - R).max() < 1e-5
+
+
+def test_per_frame_motion_repeated_gives_back_the_rotation_and_the_translation():
+    from sgnav.geometry import per_frame_motion, rot_z
+
+    T = make_se3(rot_z(0.09), np.array([2.0, -0.3, 0.1]))
+    step = per_frame_motion(T, 3)
+    assert np.allclose(step[:3, :3] @ step[:3, :3] @ step[:3, :3], T[:3, :3])
+    assert np.allclose(3 * step[:3, 3], T[:3, 3])
+    assert np.allclose(per_frame_motion(T, 1), T)

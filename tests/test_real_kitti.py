@@ -16,6 +16,7 @@ from sgnav.io.frame_inputs import dead_reckoning
 from sgnav.io.runlog import read_run
 from sgnav.io.trajectory_files import read_tum
 from sgnav.metrics import accuracy_report
+from sgnav.run_settings import BatchConfig, OdometrySource, config_from_mapping
 from sgnav.trajectory import Trajectory
 
 REPO = Path(__file__).resolve().parents[1]
@@ -76,3 +77,31 @@ def test_batch_on_real_footage_is_metric_and_ahead_of_dead_reckoning(
     floor = report["floor_evidence"]
     assert floor["floors_found"] > 0.8 * floor["fits_tried"]
     assert report["scale_sources"]["disagreement"] is None
+
+
+def test_a_monocular_run_lost_for_frames_starts_over_and_tracks_on(tmp_path):
+    """Three black frames mid-run lose a monocular run (no odometry to bridge them):
+    the map starts over with a new two-view start after them, held where the motion
+    before the loss leads, and the run tracks on; without the restart it is lost for
+    good."""
+    import cv2
+    import numpy as np
+
+    src = DATA / "kitti06_000-050"
+    run_dir = tmp_path / "run"
+    subprocess.run([sys.executable, "-m", "sgnav", "import", "kitti", str(src), "--poses",
+                    str(src / "poses.txt"), "--out", str(run_dir)], check=True,
+                   capture_output=True, cwd=REPO)
+    for i in (20, 21, 22):
+        frame = run_dir / "frames" / f"{i:06d}.png"
+        frame.unlink()  # a hard link to the dataset's image: replaced, not overwritten
+        cv2.imwrite(str(frame), np.zeros((370, 1226), np.uint8))
+    mono = BatchConfig(odometry=OdometrySource.NONE)
+    report = run_batch(run_dir, tmp_path / "res", mono)
+    assert report["status"] == "ok" and report["map_restarts"] == 1
+    assert report["frames_tracked"] >= 46  # measured 47: the black frames and one more lost
+    assert report["orientation_rmse_deg"] < 1.0  # measured 0.36
+    assert report["ate_rmse_sim3_m"] < 0.15  # measured 0.079 m over 60 m
+    never = run_batch(run_dir, tmp_path / "never", config_from_mapping(
+        {"initialization": {"restart_after_lost": 0}}, mono))
+    assert never["map_restarts"] == 0 and never["frames_tracked"] <= 21

@@ -104,6 +104,7 @@ class InitConfig:
 
     two_view: TwoViewConfig = field(default_factory=TwoViewConfig)  # two-view geometry
     two_view_max_frames: int = 10  # frames tried before odometry-only keyframes start
+    restart_after_lost: int = 3  # no odometry: frames lost in a row before a new two-view start
 
 
 @dataclass(frozen=True)

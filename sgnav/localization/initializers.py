@@ -18,13 +18,14 @@ from sgnav.backend.smoother import Smoother
 from sgnav.errors import LocalizationError
 from sgnav.frontend.features import Features
 from sgnav.frontend.matching import mutual_matches
-from sgnav.frontend.two_view import rotation_only, scale_to_odometry, two_view_pose
+from sgnav.frontend.two_view import scale_to_odometry, two_view_pose
+from sgnav.geometry import per_frame_motion
 from sgnav.localization.calibration_blocks import CalibrationBlocks
 from sgnav.localization.config import LocalizerConfig
 from sgnav.localization.inputs import FrameInput, InitMotion
 from sgnav.localization.mapper import Mapper, fundamental
 from sgnav.localization.state import FloatArray, FrameRef, FrameResult, Keyframe, Rig, TrackState
-from sgnav.localization.tracker import Tracker
+from sgnav.localization.tracker import Tracker, turn_from_matches
 
 log = logging.getLogger(__name__)
 
@@ -155,29 +156,29 @@ class TwoViewInitializer:
             st.frames_rotation_only += 1
             st.frame_refs.append(FrameRef(inp.index, inp.t, mapper.last_kf, turned))
             return FrameResult(inp.index, inp.t, True, None, 0, 0, 0.0, 0.0)
-        st.frame_refs.append(FrameRef(inp.index, inp.t, mapper.last_kf, T_odo))
+        coasting = st.restarts and not cfg.odometry.use_factors
+        st.frame_refs.append(FrameRef(inp.index, inp.t, mapper.last_kf,
+                                      self._coasting() if coasting else T_odo))
         return FrameResult(inp.index, inp.t, False, None, 0, 0, 0.0, 0.0)
+
+    def _coasting(self) -> FloatArray:
+        """Body motion (4,4) since the reference keyframe of a frame after a restart
+        that no turn explains: the motion per frame before the loss, once per frame."""
+        return np.linalg.matrix_power(self._state.velocity_T,
+                                      max(self._mapper.frames_since_kf, 1))
 
     def _turned(self, ref: Keyframe, feats: Features) -> FloatArray | None:
         """Body motion (4,4) from keyframe ``ref``: a turn about the camera centre found
-        from the matches alone (``rotation_only``), or None."""
-        cfg, rig = self._config, self._rig
-        qa, qb = mutual_matches(ref.features.descriptors, feats.descriptors,
-                                cfg.tracking.max_match_distance, 0.8, None)
-        R_a_b = rotation_only(rig.K, ref.features.uv_ideal[qa], feats.uv_ideal[qb],
-                              cfg.tracking.min_inliers,
-                              2.0 * max(1.0, rig.camera.width / 640.0) ** 0.5)
-        if R_a_b is None:
-            return None
-        T_cam = np.eye(4)
-        T_cam[:3, :3] = R_a_b
-        return rig.T_body_cam @ T_cam @ rig.T_cam_body
+        from the matches alone, or None."""
+        return turn_from_matches(self._rig, self._config, ref.features, feats)
 
     def _start(self, inp: FrameInput, feats: Features, ref: Keyframe, T_a: FloatArray,
                T_ab: FloatArray) -> FrameResult:
         """The map's start at this frame: a keyframe at ``T_a @ T_ab``."""
         st, mapper, sm = self._state, self._mapper, self._smoother
+        T_ab = self._in_old_unit(T_ab)
         T_b = T_a @ T_ab
+        frames = max(mapper.frames_since_kf, 1)  # since the reference keyframe
         empty = np.zeros(0, np.int64)
         st.lost_streak = 0
         kf = mapper.make_keyframe(inp.index, feats, T_b, empty, empty, allow_unlinked=True)
@@ -191,11 +192,24 @@ class TwoViewInitializer:
         st.init_model = "two_view"
         st.last_body = sm.pose(kf)
         st.last_body_cov = np.zeros((3, 3))
-        st.velocity_T = np.linalg.inv(T_a) @ st.last_body
+        st.velocity_T = per_frame_motion(np.linalg.inv(T_a) @ st.last_body, frames)
         st.frame_refs.append(FrameRef(inp.index, inp.t, kf, np.eye(4)))
         n = int(np.sum(mapper.keyframes[kf].lm_of_kp >= 0))
         log.info("two-view init at frame %d: %d landmarks", inp.index, n)
         return FrameResult(inp.index, inp.t, True, kf, n, n, 0.0, update_ms)
+
+    def _in_old_unit(self, T_ab: FloatArray) -> FloatArray:
+        """``T_ab`` of a new start without odometry after a restart, its translation
+        scaled to the motion per frame before tracking was lost times the frames since
+        the restart (the old map's unit carried on); otherwise ``T_ab`` as it is."""
+        st = self._state
+        step = float(np.linalg.norm(T_ab[:3, 3]))
+        if self._config.odometry.use_factors or not st.restarts or st.restart_step_m <= 0.0 \
+                or step < 1e-9:
+            return T_ab
+        out = T_ab.copy()
+        out[:3, 3] *= st.restart_step_m * max(self._mapper.frames_since_kf, 1) / step
+        return out
 
     def _motion(self, ref: Keyframe, feats: Features, T_odo: FloatArray) -> FloatArray | None:
         """Body motion (4,4) from keyframe ``ref`` to this frame by the two-view

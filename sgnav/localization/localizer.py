@@ -60,6 +60,7 @@ class LocalizerStats:
     keyframes: int
     init_model: str | None
     frames_rotation_only: int = 0  # tracked frames (before the map) whose turn alone was found
+    map_restarts: int = 0  # new two-view starts after tracking was lost (no odometry)
 
 
 @dataclass(frozen=True)
@@ -212,7 +213,7 @@ class Localizer:
         tracked = sum(1 for r in self._results if r.tracked)
         return LocalizerStats(len(self._results), tracked, len(self._results) - tracked,
                               len(self._mapper.order), self._state.init_model,
-                              self._state.frames_rotation_only)
+                              self._state.frames_rotation_only, self._state.restarts)
 
     def recoveries(self) -> list[SolverRecovery]:
         """What the back end did so far to solve an indeterminate system, in order."""

@@ -119,4 +119,7 @@ class TrackState:
     initialized: bool = False
     init_attempts: int = 0
     frames_rotation_only: int = 0  # frames before the map whose turn alone was tracked
+    restarts: int = 0  # new two-view starts after tracking was lost (no odometry)
+    # a restart's metres per frame (the last tracked motion's): the new start's unit
+    restart_step_m: float = 0.0
     init_model: str | None = None

@@ -13,10 +13,11 @@ from numpy.typing import NDArray
 from sgnav.backend.odometry import Segment, compose_segments
 from sgnav.backend.smoother import Smoother
 from sgnav.frontend.features import Features
-from sgnav.frontend.matching import guided_match
+from sgnav.frontend.matching import guided_match, mutual_matches
 from sgnav.frontend.motion_prior import consistent_with_prediction, search_radii
 from sgnav.frontend.pose_refine import prior_information, refine_body_pose
 from sgnav.frontend.triangulation import project
+from sgnav.frontend.two_view import rotation_only
 from sgnav.localization.calibration_blocks import CalibrationBlocks
 from sgnav.localization.config import LocalizerConfig
 from sgnav.localization.inputs import FrameInput
@@ -37,6 +38,23 @@ class _Match:
     n_matches: int
     inlier_kp: NDArray[np.int64]
     inlier_lm: NDArray[np.int64]
+
+
+def turn_from_matches(rig: Rig, config: LocalizerConfig, ref: Features,
+                      feats: Features) -> FloatArray | None:
+    """Body motion (4,4) from the frame of ``ref`` to that of ``feats``: a turn about the
+    camera centre found from their descriptor matches alone (``rotation_only``), or
+    None when the matches are not explained by a turn."""
+    qa, qb = mutual_matches(ref.descriptors, feats.descriptors,
+                            config.tracking.max_match_distance, 0.8, None)
+    R_a_b = rotation_only(rig.K, ref.uv_ideal[qa], feats.uv_ideal[qb],
+                          config.tracking.min_inliers,
+                          2.0 * max(1.0, rig.camera.width / 640.0) ** 0.5)
+    if R_a_b is None:
+        return None
+    T_cam = np.eye(4)
+    T_cam[:3, :3] = R_a_b
+    return rig.T_body_cam @ T_cam @ rig.T_cam_body
 
 
 class Tracker:
@@ -144,6 +162,8 @@ class Tracker:
         st, mapper = self._state, self._mapper
         assert st.last_body is not None and mapper.last_kf is not None
         st.lost_streak += 1
+        if not self._config.odometry.use_factors:
+            T_pred = self._turned_in_place(feats, T_pred)
         st.last_body = T_pred
         st.last_body_cov = cov_pred
         mapper.frames_since_kf += 1
@@ -156,10 +176,57 @@ class Tracker:
             update_ms = self._smoother.update().update_ms
             st.last_body = self._smoother.pose(kf_id)
             st.frame_refs.append(FrameRef(inp.index, inp.t, kf_id, np.eye(4)))
+        elif self._restarts_now(feats):
+            kf_id = self._restart(inp, feats, T_pred)
         else:
             T_kf_body = np.linalg.inv(self._smoother.pose(mapper.last_kf)) @ T_pred
             st.frame_refs.append(FrameRef(inp.index, inp.t, mapper.last_kf, T_kf_body))
         return FrameResult(inp.index, inp.t, False, kf_id, inliers, n_matches, 0.0, update_ms)
+
+    def _turned_in_place(self, feats: Features, T_pred: FloatArray) -> FloatArray:
+        """``T_pred`` (4,4) of a lost frame without odometry, its camera's orientation
+        replaced by the turn from the last keyframe found from the matches alone, when
+        one is (a fast turn is what loses a hand-held camera; far points still give it);
+        the position stays the constant-velocity guess."""
+        kf = self._mapper.last_kf
+        assert kf is not None
+        turned = turn_from_matches(self._rig, self._config,
+                                   self._mapper.keyframes[kf].features, feats)
+        if turned is None:
+            return T_pred
+        T_bc, T_cb = self._rig.T_body_cam, self._rig.T_cam_body
+        T_world_cam = T_pred @ T_bc
+        T_world_cam[:3, :3] = (self._smoother.pose(kf) @ turned @ T_bc)[:3, :3]
+        return T_world_cam @ T_cb
+
+    def _restarts_now(self, feats: Features) -> bool:
+        """Whether a run without odometry, lost ``restart_after_lost`` frames in a row,
+        starts over here: nothing else would bring the pose back once the camera has
+        left the local map."""
+        after = self._config.initialization.restart_after_lost
+        return (after > 0 and self._state.lost_streak >= after
+                and len(feats) >= self._config.initialization.two_view.min_inliers)
+
+    def _restart(self, inp: FrameInput, feats: Features, T_pred: FloatArray) -> int:
+        """This frame becomes the reference of a new two-view start: a keyframe held at
+        its predicted pose ``T_pred`` by a prior (no landmark and no odometry tie it to
+        the old map), the new start's unit the last tracked motion per frame."""
+        st, mapper = self._state, self._mapper
+        kf = mapper.new_keyframe(inp.index, feats, T_pred, False, prior=True)
+        mapper.kf_of_frame[inp.index] = kf
+        mapper.last_kf = kf
+        mapper.segments_since_kf = []
+        mapper.frames_since_kf = 0
+        self._smoother.update()
+        st.initialized = False
+        st.init_attempts = 0
+        st.restarts += 1
+        st.restart_step_m = float(np.linalg.norm(st.velocity_T[:3, 3]))
+        st.last_body = T_pred
+        st.frame_refs.append(FrameRef(inp.index, inp.t, kf, np.eye(4)))
+        log.info("frame %d: lost %d frames, the map starts over from here", inp.index,
+                 st.lost_streak)
+        return kf
 
     def _predict(self, inp: FrameInput) -> tuple[FloatArray, FloatArray]:
         """The body pose (4,4) at frame ``inp`` predicted from the last one, and its
