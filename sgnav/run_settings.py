@@ -110,7 +110,10 @@ def run_settings(meta: RunMeta, source: RunSource, config: BatchConfig,
     if not config.odometry_calibration:
         cfg = replace(cfg, odometry=replace(cfg.odometry, calibrate_speed_scale=False,
                                             calibrate_turn_bias=False))
-    if config.odometry is OdometrySource.NONE:
+    if config.odometry is OdometrySource.NONE or (source.gait is None
+                                                  and not source.odometry_records):
+        # (a run with neither a gait map nor odometry records is monocular footage: the
+        # two-view start must not wait for an odometry that never comes)
         cfg = replace(cfg, odometry=replace(cfg.odometry, use_factors=False))
     if cfg.odometry.calibrate_speed_scale and not cfg.floor.enabled and not source.init_motion:
         # Nothing metric but the odometry itself: its speed scale is not observable (a

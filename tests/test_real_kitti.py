@@ -16,7 +16,7 @@ from sgnav.io.frame_inputs import dead_reckoning
 from sgnav.io.runlog import read_run
 from sgnav.io.trajectory_files import read_tum
 from sgnav.metrics import accuracy_report
-from sgnav.run_settings import BatchConfig, OdometrySource, config_from_mapping
+from sgnav.run_settings import BatchConfig, config_from_mapping
 from sgnav.trajectory import Trajectory
 
 REPO = Path(__file__).resolve().parents[1]
@@ -96,9 +96,10 @@ def test_a_monocular_run_lost_for_frames_starts_over_and_tracks_on(tmp_path):
         frame = run_dir / "frames" / f"{i:06d}.png"
         frame.unlink()  # a hard link to the dataset's image: replaced, not overwritten
         cv2.imwrite(str(frame), np.zeros((370, 1226), np.uint8))
-    mono = BatchConfig(odometry=OdometrySource.NONE)
+    mono = BatchConfig()  # the defaults: a run without odometry records is monocular
     report = run_batch(run_dir, tmp_path / "res", mono)
     assert report["status"] == "ok" and report["map_restarts"] == 1
+    assert report["init"] == "two_view" and report["odometry_used"] is False
     assert report["frames_tracked"] >= 46  # measured 47: the black frames and one more lost
     assert report["orientation_rmse_deg"] < 1.0  # measured 0.36
     assert report["ate_rmse_sim3_m"] < 0.15  # measured 0.079 m over 60 m

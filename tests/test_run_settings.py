@@ -87,6 +87,17 @@ def test_no_floor_prior_without_init_motion_turns_scale_calibration_off(
     assert shown["odometry"]["calibrate_turn_bias"]
 
 
+def test_a_run_with_neither_gait_nor_odometry_records_is_monocular(run_cli, run_dir):
+    """Footage without odometry (a TUM or EuRoC import, a phone): no odometry factors,
+    or the two-view start would wait for an odometry that never comes."""
+    assert _show(run_cli, run_dir)["odometry"]["use_factors"]  # odometry records: on
+    events = run_dir / "events.jsonl"
+    lines = [ln for ln in events.read_text().splitlines()
+             if json.loads(ln).get("kind") not in ("odometry", "command")]
+    events.write_text("\n".join(lines) + "\n")
+    assert not _show(run_cli, run_dir)["odometry"]["use_factors"]
+
+
 @pytest.mark.parametrize("argv, named", [
     (["--set", "floor.bnd_m=0.01"], "unknown key floor.bnd_m"),
     (["--set", "flor.band_m=0.01"], "unknown key flor"),
