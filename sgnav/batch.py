@@ -43,17 +43,22 @@ log = logging.getLogger(__name__)
 
 
 ProgressFn = Callable[[Iterable[Any], int], Iterable[Any]]
+InspectFn = Callable[[Localizer], None]
 
 
 def run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | None = None,
-              progress: ProgressFn | None = None) -> dict[str, Any]:
+              progress: ProgressFn | None = None, inspect: InspectFn | None = None
+              ) -> dict[str, Any]:
     """Localize and map a run; write RESULT files; return the report (report.json).
+    ``inspect`` is called with the localizer of each pass that ended, once its results
+    are written (the last call's is the run's: a run localized again without the floor
+    prior has two passes).
 
     BLAS runs single-threaded meanwhile, whatever the process set: the estimator's
     matrices are small and OpenBLAS's workers busy-wait (see ``sgnav/__init__.py``).
     """
     with threadpool_limits(limits=1, user_api="blas"):
-        return _run_batch(run_dir, out_dir, config, progress)
+        return _run_batch(run_dir, out_dir, config, progress, inspect)
 
 
 @dataclass
@@ -70,7 +75,7 @@ class _Timings:
 
 
 def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | None,
-               progress: ProgressFn | None) -> dict[str, Any]:
+               progress: ProgressFn | None, inspect: InspectFn | None) -> dict[str, Any]:
     config = config or BatchConfig()
     t_start = time.perf_counter()
     run = read_run(run_dir)
@@ -84,7 +89,8 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
     if config.rerun_path is not None:
         bridge = RerunBridge.save(config.rerun_path)
     try:
-        report = _localize(run, source, inputs, out, config, t_start, bridge, progress)
+        report = _localize(run, source, inputs, out, config, t_start, bridge, progress,
+                           inspect)
         reason = (report["scale_sources"] or {}).get("disagreement")
         if reason is not None and config.floor_auto_off and report["floor_prior"]:
             # Two metric sources that disagree beyond their noise: one of them is wrong,
@@ -92,7 +98,7 @@ def _run_batch(run_dir: str | Path, out_dir: str | Path, config: BatchConfig | N
             log.warning("%s: localizing again without the floor prior", reason)
             first = {k: report.get(k) for k in _FIRST_PASS_FIELDS}
             report = _localize(run, source, inputs, out, replace(config, floor_prior=False),
-                               t_start, bridge, progress)
+                               t_start, bridge, progress, inspect)
             report["floor_switched_off"] = {"reason": reason, "first_pass": first}
             (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
         return report
@@ -108,7 +114,7 @@ _FIRST_PASS_FIELDS = ("frames_tracked", "frames_lost", "scale_sources", "floor_e
 
 def _localize(run: RunLog, source: RunSource, inputs: list[FrameInput], out: Path,
               config: BatchConfig, t_start: float, bridge: Any,
-              progress: ProgressFn | None) -> dict[str, Any]:
+              progress: ProgressFn | None, inspect: InspectFn | None) -> dict[str, Any]:
     """One pass of the estimator over the frames; writes and returns the results."""
     settings = run_settings(run.meta, source, config, run.run_dir / "meta.json")
     localizer = Localizer(run.meta.camera, run.meta.T_body_cam, settings.odometry_noise,
@@ -125,7 +131,7 @@ def _localize(run: RunLog, source: RunSource, inputs: list[FrameInput], out: Pat
         batch_solver = None
         if config.solver is Solver.BATCH:
             batch_solver = _solve_batch(localizer)
-        return result.write(batch_solver)
+        report = result.write(batch_solver)
     except Exception as err:
         # Whatever stopped the run (a bug too), what was processed is written.
         where = "after the frames" if timings.at_frame is None else f"at frame {timings.at_frame}"
@@ -133,6 +139,9 @@ def _localize(run: RunLog, source: RunSource, inputs: list[FrameInput], out: Pat
                     localizer.stats().frames, out)
         result.write_failed(err, timings.at_frame)
         raise
+    if inspect is not None:
+        inspect(localizer)
+    return report
 
 
 def _solve_batch(localizer: Localizer) -> dict[str, Any]:

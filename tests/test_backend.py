@@ -365,7 +365,7 @@ def test_recent_map_points_are_current_without_a_full_refresh():
     assert set(ids.tolist()) < sm.landmarks  # older keyframes' points are left out
     sm.refresh(force=True)
     np.testing.assert_allclose(P, sm.landmark_positions(ids), atol=1e-9)  # metres
-    obs_lm, _ = sm.observations()
+    obs_lm, _, _ = sm.observations()
     assert n_obs.tolist() == np.bincount(obs_lm, minlength=ids.max() + 1)[ids].tolist()
     assert n_obs.min() >= 2
 

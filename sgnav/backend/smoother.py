@@ -307,10 +307,11 @@ class Smoother:
         with a position in the estimate."""
         return self._estimate.have_landmarks(ids)
 
-    def observations(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        """(landmark ids (N,), keyframe ids (N,)) of the active projection factors."""
-        kfs, lms, _, _ = self._registry.projection_rows(self._registry.active_projection_ids())
-        return lms.copy(), kfs.copy()
+    def observations(self) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray]:
+        """(landmark ids (N,), keyframe ids (N,), undistorted uv (N,2) px) of the active
+        projection factors."""
+        kfs, lms, uv, _ = self._registry.projection_rows(self._registry.active_projection_ids())
+        return lms.copy(), kfs.copy(), uv.copy()
 
     def observation_counts(self, ids: list[int]) -> NDArray[np.int64]:
         """(N,) how many keyframes observe each landmark (its active projection

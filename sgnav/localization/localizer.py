@@ -36,8 +36,8 @@ from sgnav.localization.reassociation import Reassociator
 from sgnav.localization.state import FloatArray, FrameResult, Rig, TrackState
 from sgnav.localization.tracker import Tracker
 
-__all__ = ["FrameResult", "Localizer", "LocalizerStats", "OdometryCalibration",
-           "SolverRecovery"]
+__all__ = ["FrameResult", "Localizer", "LocalizerStats", "Observations",
+           "OdometryCalibration", "SolverRecovery"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,17 @@ class LocalizerStats:
     init_model: str | None
     frames_rotation_only: int = 0  # tracked frames (before the map) whose turn alone was found
     map_restarts: int = 0  # new two-view starts after tracking was lost (no odometry)
+
+
+@dataclass(frozen=True)
+class Observations:
+    """The graph's landmark observations (its active projection factors), one row each:
+    the landmark's id (N,), the index of the observing keyframe's frame (N,), and the
+    undistorted pixel measured there (N,2)."""
+
+    landmark_ids: NDArray[np.int64]
+    frames: NDArray[np.int64]
+    uv_ideal_px: FloatArray
 
 
 @dataclass(frozen=True)
@@ -188,6 +199,18 @@ class Localizer:
         """Per keyframe in order: its frame's index and each of its keypoints' landmark
         id (-1: none), a copy."""
         return [(rec.frame, rec.lm_of_kp.copy()) for rec in self._mapper.keyframes.values()]
+
+    def observations(self) -> Observations:
+        """Every landmark observation in the graph now (a keyframe's pose is its frame's
+        in ``trajectory_cam``)."""
+        lms, kfs, uv = self._smoother.observations()
+        frame_of_kf = {kf: rec.frame for kf, rec in self._mapper.keyframes.items()}
+        frames = np.array([frame_of_kf[int(k)] for k in kfs], dtype=np.int64)
+        return Observations(lms, frames, uv)
+
+    def frame_results(self) -> list[FrameResult]:
+        """What each processed frame gave, in order (the records themselves)."""
+        return list(self._results)
 
     def odometry_calibration(self) -> OdometryCalibration:
         """The latest speed scale and turn-rate bias estimates."""

@@ -102,7 +102,7 @@ class Reassociator:
         P = sm.landmark_positions(ids)
         row = np.full(lms.size, -1, np.int64)
         row[ids] = np.arange(ids.size)
-        obs_lm, obs_kf = sm.observations()
+        obs_lm, obs_kf, _ = sm.observations()
         keep = row[obs_lm] >= 0
         obs_lm, obs_kf = obs_lm[keep], obs_kf[keep]
         # the view that created each landmark: its first observing keyframe

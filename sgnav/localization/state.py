@@ -63,7 +63,8 @@ class FrameRef(NamedTuple):
 class FrameResult:
     """What processing one frame gave: tracked or lost, the keyframe it made (if any),
     pose-refinement inliers and matches, the time spent (ms), its keypoints (N,2,
-    distorted pixels) and which of them were tracked inliers."""
+    distorted pixels), which of them were tracked inliers, and whether the inliers and
+    matches are the tracker's guided matching's (False: an initializer's counts)."""
 
     index: int
     t: float
@@ -75,6 +76,7 @@ class FrameResult:
     update_ms: float
     keypoints_uv: FloatArray | None = None
     tracked_mask: NDArray[np.bool_] | None = None
+    guided: bool = False
 
 
 class LandmarkTable:

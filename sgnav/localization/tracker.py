@@ -77,7 +77,9 @@ class Tracker:
         ids = mapper.local_map()
         m = self._match(feats, ids, T_pred, cov_pred, widen)
         if not m.tracked:
-            return self.lost(inp, feats, m.T_est, cov_pred, m.n_matches, m.inliers)
+            res = self.lost(inp, feats, m.T_est, cov_pred, m.n_matches, m.inliers)
+            res.guided = True
+            return res
         np.add.at(mapper.landmarks.found, m.inlier_lm, 1)
         assert st.last_body is not None
         st.lost_streak = 0
@@ -100,7 +102,7 @@ class Tracker:
         mask = np.zeros(len(feats), dtype=bool)
         mask[m.inlier_kp] = True
         return FrameResult(inp.index, inp.t, True, kf_id, m.inliers, m.n_matches, 0.0,
-                           update_ms, tracked_mask=mask)
+                           update_ms, tracked_mask=mask, guided=True)
 
     def _match(self, feats: Features, ids: NDArray[np.int64], T_pred: FloatArray,
                cov_pred: FloatArray, widen: float) -> _Match:
