@@ -52,7 +52,7 @@ def test_frame_figures_count_only_the_trackers_tracked_frames():
     assert s["inlier_ratio"]["frames"] == 2
     assert s["inlier_ratio"]["median"] == pytest.approx(0.7)
     assert s["inlier_ratio"]["p5"] == pytest.approx(0.52)
-    assert s["frames_lost"] == {"count": 1, "fraction": 0.2}
+    assert s["frames_lost"] == {"count": 1, "fraction": 0.2, "guided_inliers": [5]}
     assert s["keyframes_fraction"] == pytest.approx(0.6)
 
 

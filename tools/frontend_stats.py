@@ -17,7 +17,8 @@ inlier ratio of the tracker's guided matches per tracked frame (median, p5, p95)
 length, the observations per landmark in the final graph (median, mean, p95); the
 reprojection residuals of those observations at the final poses and map (median and
 p95 of their length, px, and 1.4826 MAD of their u and v components, px); frames lost
-(count, fraction); the fraction of frames that became keyframes.
+(count, fraction, and the tracker's pose-refinement inliers in each lost frame); the
+fraction of frames that became keyframes.
 """
 
 from __future__ import annotations
@@ -51,6 +52,13 @@ def _fmt(x: float | None, digits: int) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
 
+def _median_range(d: dict[str, float | None], digits: int) -> str:
+    """``median (p5-p95)``, or ``-`` where there were no values."""
+    if d["median"] is None:
+        return "-"
+    return f"{_fmt(d['median'], digits)} ({_fmt(d['p5'], digits)}-{_fmt(d['p95'], digits)})"
+
+
 TABLE_HEADER = (
     "| run | frames | keypoints/frame median (p5-p95) | inlier ratio median (p5-p95) "
     "| track length median / mean / p95 | residual px median / p95 / sigma "
@@ -65,8 +73,7 @@ def table_row(s: dict[str, Any]) -> str:
     name = s["name"] + (", --odometry none" if s.get("odometry") == "none" else "")
     cells = [
         name, str(s["frames"]),
-        f"{_fmt(kp['median'], 0)} ({_fmt(kp['p5'], 0)}-{_fmt(kp['p95'], 0)})",
-        f"{_fmt(ir['median'], 2)} ({_fmt(ir['p5'], 2)}-{_fmt(ir['p95'], 2)})",
+        _median_range(kp, 0), _median_range(ir, 2),
         f"{_fmt(tl['median'], 1)} / {_fmt(tl['mean'], 2)} / {_fmt(tl['p95'], 1)}",
         f"{_fmt(rp['median_px'], 2)} / {_fmt(rp['p95_px'], 2)} / "
         f"{_fmt(rp['robust_sigma_px'], 2)}",

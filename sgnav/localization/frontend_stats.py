@@ -75,7 +75,8 @@ def residual_stats(residuals_px: FloatArray) -> dict[str, Any]:
 
 def frame_stats(results: Sequence[FrameResult]) -> dict[str, Any]:
     """Keypoints per frame, the guided-match inlier ratio (inliers / matches) of the
-    tracker's tracked frames, frames lost and keyframes over ``results``."""
+    tracker's tracked frames, frames lost (and the tracker's inliers in each, in
+    order) and keyframes over ``results``."""
     n = len(results)
     keypoints = [0 if r.keypoints_uv is None else len(r.keypoints_uv) for r in results]
     ratios = [r.inliers / r.matches for r in results if r.tracked and r.guided and r.matches]
@@ -86,7 +87,9 @@ def frame_stats(results: Sequence[FrameResult]) -> dict[str, Any]:
         "keypoints_per_frame": percentiles(keypoints, {"median": 50, "p5": 5, "p95": 95}),
         "inlier_ratio": {**percentiles(ratios, {"median": 50, "p5": 5, "p95": 95}),
                          "frames": len(ratios)},
-        "frames_lost": {"count": lost, "fraction": lost / n if n else None},
+        "frames_lost": {"count": lost, "fraction": lost / n if n else None,
+                        "guided_inliers": [r.inliers for r in results
+                                           if r.guided and not r.tracked]},
         "keyframes_fraction": keyframes / n if n else None,
     }
 
