@@ -118,6 +118,7 @@ class ReassociationConfig:
     max_angle_rad: float = float(np.deg2rad(30.0))  # view angle limit from the creating view
     max_distance_ratio: float = 1.6  # view distance ratio limit to the creating view
     merge_fraction: float = 0.05  # merged landmarks lie within this fraction of the distance
+    max_distance_m: float | None = None  # only landmarks this near the keyframe (m; None: all)
 
 
 @dataclass(frozen=True)

@@ -118,6 +118,7 @@ class Reassociator:
         added = 0
         same = LandmarkSets()
         cos_max = np.cos(cfg.reassociation.max_angle_rad)
+        max_distance_m = cfg.reassociation.max_distance_m or np.inf
         for kf, a, b in zip(mapper.order, starts, ends, strict=True):
             rec = mapper.keyframes[kf]
             feats = rec.features
@@ -134,7 +135,8 @@ class Reassociator:
                 & (uv[:, 1] >= 0) & (uv[:, 1] < rig.camera.height)
                 & (np.sum(ray * ref_ray, axis=1) >= cos_max * length * ref_len)
                 & (length <= cfg.reassociation.max_distance_ratio * ref_len)
-                & (ref_len <= cfg.reassociation.max_distance_ratio * length))[0]
+                & (ref_len <= cfg.reassociation.max_distance_ratio * length)
+                & (length <= max_distance_m))[0]
             if cand.size == 0:
                 continue
             q, k = guided_match(uv[cand], np.full(cand.size, cfg.reassociation.px),

@@ -348,6 +348,10 @@ def _terrain_settings(terrain: str, h: float) -> dict[str, Any]:
                               "floor": {"fit_plane": True, "plane_sigma_frac": 0.03},
                               "calibrate_speed_scale": True,
                               "scale_walk_sigma": 0.002,
+                              # the batch solve's search for landmarks seen again: far
+                              # ones (hillsides, foliage, a guard rail) came back as
+                              # look-alikes and bent KITTI 01 (Sim(3) 0.11 -> 0.19 m)
+                              "reassociation": {"max_distance_m": 12.0 * h},
                               "prior": {"max_out_of_plane_m": 0.1 * h,
                                         "max_out_of_plane_rad": 0.05,
                                         "gate_floor_xy_m": 0.05 * h}},
