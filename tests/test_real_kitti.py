@@ -106,3 +106,19 @@ def test_a_monocular_run_lost_for_frames_starts_over_and_tracks_on(tmp_path):
     never = run_batch(run_dir, tmp_path / "never", config_from_mapping(
         {"initialization": {"restart_after_lost": 0}}, mono))
     assert never["map_restarts"] == 0 and never["frames_tracked"] <= 21
+
+
+def test_the_batch_solve_on_the_on_ramp_keeps_the_online_shape(tmp_path):
+    """`--solver batch` on KITTI 01 (+3 % odometry): its re-association searches only
+    near landmarks (road imports: 12 camera heights); the far ones came back as
+    look-alikes and bent the shape (Sim(3) 0.189 m against 0.111 m online)."""
+    from dataclasses import replace
+
+    from sgnav.run_settings import Solver
+
+    run_dir = _imported(tmp_path, "kitti01_000-050", 0.03)
+    report = run_batch(run_dir, tmp_path / "res", replace(BatchConfig(), solver=Solver.BATCH))
+    assert report["status"] == "ok" and report["batch_solver"]["status"] == "ok"
+    assert report["batch_solver"]["reassociated_observations"] < 600  # measured 198
+    assert report["ate_rmse_sim3_m"] < 0.14  # measured 0.116 (online 0.111)
+    assert report["ate_rmse_m"] < 0.5 * _dead_reckoning_ate_m(run_dir)  # 0.136 against 0.322
