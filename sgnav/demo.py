@@ -19,8 +19,9 @@ from sgnav.io.runlog import read_run
 from sgnav.io.trajectory_files import read_tum
 from sgnav.navigate import ONLINE_TRAJECTORY_FILE
 from sgnav.navigate_sim import navigate_sim
+from sgnav.sim.collision import Footprint
 from sgnav.sim.field import realize
-from sgnav.sim.scenario import load_scenario
+from sgnav.sim.scenario import FieldDensity, load_scenario
 from sgnav.viz.nav_plots import plot_curvature, plot_overhead
 from sgnav.viz.rerun_bridge import RerunBridge
 
@@ -82,8 +83,12 @@ def draw_run(run_dir: Path, batch_dir: Path | None, overhead: Path, curvature: P
     """The two PNGs of a simulated navigate run (and its batch result, if given)."""
     run = read_run(run_dir)
     meta = run.meta.extra
+    # The field as the run drew it: its density and the head it was drawn for.
+    footprint = meta.get("sim", {}).get("footprint")
     scenario = realize(load_scenario(meta.get("scenario", SCENARIO)), default_gait(),
-                       int(meta.get("seed", 0)))
+                       int(meta.get("seed", 0)),
+                       FieldDensity(meta.get("field", {}).get("density", "normal")),
+                       None if footprint is None else Footprint(**footprint))
     specs = list(scenario.boxes) + [w.as_box() for w in scenario.walls]
     boxes = [(b.x_m, b.y_m, b.length_m, b.width_m, math.radians(b.yaw_deg)) for b in specs]
     T_ws = np.asarray(meta.get("T_world_start", np.eye(4)), dtype=float)

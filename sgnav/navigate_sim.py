@@ -40,7 +40,7 @@ from sgnav.sim.motion import TruthModel
 from sgnav.sim.rf_noise import CameraNoise
 from sgnav.sim.robot import SimFaults, SimRobot, SimRobotConfig
 from sgnav.sim.run import build_sim, default_camera, effects_field, sim_meta_extra
-from sgnav.sim.scenario import load_scenario
+from sgnav.sim.scenario import FieldDensity, load_scenario
 from sgnav.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
@@ -115,19 +115,21 @@ def navigate_sim(scenario: str | Path, out: str | Path, *, seed: int = 0,
                  goal_x_m: float | None = None, faults: SimFaults | None = None,
                  robot_config: SimRobotConfig | None = None, bridge: Any = None,
                  stop: StopFlag | None = None, on_cycle: Any = None,
-                 on_robot: Any = None, world: str = "clean") -> NavResult:
+                 on_robot: Any = None, world: str = "clean",
+                 density: str = "normal") -> NavResult:
     """Navigate ``scenario`` (a shipped name or a YAML path) in the simulator, seeded,
     through the pty link. ``goal_x_m`` overrides the scenario's goal line. ``on_robot``
     is called with the started SimRobot (tests use it to inject faults). ``world``:
-    "clean" or "hard" (the hard camera's effects and the hard robot's motion)."""
+    "clean" or "hard" (the hard camera's effects and the hard robot's motion).
+    ``density``: a random field's, "normal" or "dense" (sgnav.sim.field)."""
     config = config or NavigateConfig()
     robot_config = robot_config or SimRobotConfig()
     gait = default_gait()
     truth_model = TruthModel()
     camera, T_head_cam = default_camera()
     noise = CameraNoise(camera_noise)
-    scn, sim = build_sim(load_scenario(scenario), seed, gait, truth_model, camera,
-                         T_head_cam, noise, WorldMode(world))
+    scn, sim, draw = build_sim(load_scenario(scenario), seed, gait, truth_model, camera,
+                               T_head_cam, noise, WorldMode(world), FieldDensity(density))
     start = scn.start
     sim.reset(start.x_m, start.y_m, math.radians(start.yaw_deg))
     goal = scn.goal_x_m if goal_x_m is None else goal_x_m
@@ -137,7 +139,7 @@ def navigate_sim(scenario: str | Path, out: str | Path, *, seed: int = 0,
                                                math.radians(start.yaw_deg)),
                      source="sim",
                      meta_extra=sim_meta_extra(scn, seed, noise, sim, truth_model, T_head_cam,
-                                               None))
+                                               None, draw))
     robot = SimRobot(sim, robot_config, faults, seed=seed)
     robot.start()
     link = None

@@ -13,9 +13,11 @@ import pytest
 
 from sgnav.batch import BatchConfig, run_batch
 from sgnav.io.gait_files import default_gait
+from sgnav.sim.field import realize_field
 from sgnav.sim.hard_camera import HardCamera, HardCameraModel, WorldMode
 from sgnav.sim.motion import TruthModel
 from sgnav.sim.run import default_camera
+from sgnav.sim.scenario import FieldDensity, load_scenario
 from sgnav.sim.snake import SnakeSim
 from tests import sim_helpers
 
@@ -208,9 +210,15 @@ def test_batch_on_a_hard_run(runs, tmp_path):
 
 
 def test_navigate_sim_takes_the_world(run_cli, tmp_path):
-    res = run_cli("navigate", "--sim", "field", "--world", "hard", "--max-cycles", "1",
-                  "--out", tmp_path / "nav", "--quiet")
+    res = run_cli("navigate", "--sim", "field", "--world", "hard", "--density", "dense",
+                  "--max-cycles", "1", "--out", tmp_path / "nav", "--quiet")
     assert res.code in (0, 1)
     truth = [e for e in _events(tmp_path / "nav") if e["kind"] == "truth"]
     assert truth and all(set(e["camera_effects"]) == EFFECT_KEYS for e in truth)
-    assert json.loads((tmp_path / "nav" / "meta.json").read_text())["world"] == "hard"
+    meta = json.loads((tmp_path / "nav" / "meta.json").read_text())
+    assert meta["world"] == "hard"
+    # The log says which field it was: the one realize_field draws for the seed.
+    _, draw = realize_field(load_scenario("field"), default_gait(), 0, FieldDensity.DENSE)
+    assert meta["field"] == {"density": "dense", "clearance_m": pytest.approx(0.03465),
+                             "boxes_requested": 54, "boxes_placed": draw.boxes_placed,
+                             "nearest_box_m": pytest.approx(draw.nearest_box_m)}

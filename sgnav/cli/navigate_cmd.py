@@ -7,7 +7,7 @@ import argparse
 
 from sgnav.cli.config_args import add_config_args, config_from_args
 from sgnav.cli.rerun_args import add_rerun_args
-from sgnav.cli.sim_cmd import add_world_arg
+from sgnav.cli.sim_cmd import add_density_arg, add_world_arg
 
 # Exit statuses beyond the package's 0 / 2: the run ended without reaching the goal,
 # and the conventional 128 + signal number for SIGINT / SIGTERM.
@@ -38,6 +38,7 @@ def register(subparsers: argparse._SubParsersAction, parents: list[argparse.Argu
     p.add_argument("--camera-noise", choices=("none", "rf"), default="none",
                    help="simulation: clean images or the radio link's corruption")
     add_world_arg(p)
+    add_density_arg(p)
     p.add_argument("--out", required=True, metavar="RUN", help="run log directory to write")
     p.add_argument("--goal-x", type=float, default=None, metavar="X_M",
                    help="goal line x (m, world frame; default: the scenario's exit)")
@@ -77,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--port needs --camera SRC")
     if args.port is not None and args.world != "clean":
         raise ConfigError("--world is a simulation option (--sim)")
+    if args.port is not None and args.density != "normal":
+        raise ConfigError("--density is a simulation option (--sim)")
     # What both the simulated and the real robot take from the command line.
     common = {"max_cycles": args.max_cycles, "command_mode": CommandMode(args.command),
               "map_obstacles": MapObstacleConfig(enabled=args.map_obstacles == "on"),
@@ -105,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
             config = NavigateConfig(**common)
             result = navigate_sim(args.sim, args.out, seed=args.seed, config=config,
                                   camera_noise=args.camera_noise, world=args.world,
+                                  density=args.density,
                                   goal_x_m=args.goal_x,
                                   bridge=bridge, on_cycle=on_cycle)
         else:

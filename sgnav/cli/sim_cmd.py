@@ -22,6 +22,7 @@ def register(subparsers: argparse._SubParsersAction, parents: list[argparse.Argu
     p.add_argument("--camera-noise", choices=("none", "rf"), default="none",
                    help="clean images, or the analog radio link's corruption")
     add_world_arg(p)
+    add_density_arg(p)
     p.add_argument("--overwrite", action="store_true", help="replace a run log at RUN")
     p.set_defaults(func=run)
 
@@ -32,6 +33,14 @@ def add_world_arg(p: argparse.ArgumentParser) -> None:
                    help="the clean simulator, or the hard world: its camera (motion blur, "
                         "vignetting, lagging auto-exposure, sensor noise, JPEG) and robot "
                         "(gait drift, slip, head roll and pitch)")
+
+
+def add_density_arg(p: argparse.ArgumentParser) -> None:
+    """``--density normal|dense``, shared by ``sgnav sim`` and ``sgnav navigate --sim``."""
+    p.add_argument("--density", choices=("normal", "dense"), default="normal",
+                   help="a random field's density: as its scenario gives it, or a passage "
+                        "only 10%% wider than the head's swept width and up to 3x the "
+                        "boxes (default normal)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
         summary = run_scripted(scenario, args.out, seed=args.seed, cycles=args.cycles,
                                camera_noise=CameraNoise(args.camera_noise),
                                overwrite=args.overwrite, world=args.world,
+                               density=args.density,
                                on_frame=on_frame)
     if not args.quiet:
         goal = "" if summary.reached_goal is None else (

@@ -32,15 +32,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sgnav.camera import CameraModel
+from sgnav.errors import SimError
 from sgnav.gait.map import GaitMap
 from sgnav.io.config import read_calibration, shipped_file
 from sgnav.io.gait_files import default_gait
 from sgnav.io.runlog import FRAMES_DIR, MASKS_DIR, TRUTH_FILE, RunLogWriter, RunMeta
-from sgnav.sim.field import realize
+from sgnav.sim.collision import Footprint
+from sgnav.sim.field import FieldDraw, realize_field
 from sgnav.sim.hard_camera import WorldMode
 from sgnav.sim.motion import TruthModel
 from sgnav.sim.rf_noise import CameraNoise
-from sgnav.sim.scenario import Scenario, load_scenario
+from sgnav.sim.scenario import FieldDensity, Scenario, load_scenario
 from sgnav.sim.snake import Capture, SnakeSim
 from sgnav.sim.world import build_world
 
@@ -86,19 +88,28 @@ def _mask_png(mask: NDArray[np.bool_]) -> NDArray[np.uint8]:
 def build_sim(scenario: Scenario, seed: int, gait: GaitMap, truth: TruthModel,
               camera: CameraModel, T_head_cam: NDArray[np.float64],
               camera_noise: CameraNoise = CameraNoise.NONE,
-              world_mode: WorldMode = WorldMode.CLEAN) -> tuple[Scenario, SnakeSim]:
-    """The scenario realized for ``seed`` (random fields drawn) and its simulator, not
-    yet reset to the start."""
-    scenario = realize(scenario, gait, seed)
+              world_mode: WorldMode = WorldMode.CLEAN,
+              density: FieldDensity = FieldDensity.NORMAL
+              ) -> tuple[Scenario, SnakeSim, FieldDraw | None]:
+    """The scenario realized for ``seed`` (random fields drawn at ``density``), its
+    simulator, not yet reset to the start, and what the field became (None without a
+    random field). Raises SimError for a dense density without a random field."""
+    if density is not FieldDensity.NORMAL and scenario.random_field is None:
+        raise SimError(f"density {density.value} needs a scenario with a random field "
+                       f"({scenario.name} has none)")
+    footprint = Footprint(sway_m=truth.head_lateral_m)
+    scenario, draw = realize_field(scenario, gait, seed, density, footprint)
     sim = SnakeSim(build_world(scenario), camera, T_head_cam, gait, seed=seed, truth=truth,
-                   camera_noise=camera_noise, world_mode=world_mode)
-    return scenario, sim
+                   camera_noise=camera_noise, world_mode=world_mode, footprint=footprint)
+    return scenario, sim, draw
 
 
 def sim_meta_extra(scenario: Scenario, seed: int, camera_noise: CameraNoise, sim: SnakeSim,
                    truth: TruthModel, T_head_cam: NDArray[np.float64],
-                   cycles: int | None) -> dict[str, object]:
-    """meta.json's simulation keys: the scenario, seed, camera noise and the ``sim``
+                   cycles: int | None, draw: FieldDraw | None = None) -> dict[str, object]:
+    """meta.json's simulation keys: the scenario, with a random field its ``field``
+    (``FieldDraw.to_dict()``: density, clearance, boxes asked for and placed, the
+    nearest box's distance to the passage), seed, camera noise and the ``sim``
     object (the run's drawn truth, the head model, the footprint, goal and start). In
     the hard world also ``world`` ("hard"), ``hard_camera`` and ``hard_robot`` (their
     models; ``sim.true_gait`` is then the hard robot's per-run draw); a meta.json
@@ -112,6 +123,7 @@ def sim_meta_extra(scenario: Scenario, seed: int, camera_noise: CameraNoise, sim
             hard["hard_robot"] = dataclasses.asdict(sim.hard_robot)
     return {
         "scenario": scenario.name,
+        **({} if draw is None else {"field": draw.to_dict()}),
         "seed": int(seed),
         "camera_noise": camera_noise.value,
         **hard,
@@ -145,16 +157,17 @@ def run_scripted(scenario: Scenario | str | Path, out: str | Path, *, seed: int 
                  gait: GaitMap | None = None, truth: TruthModel | None = None,
                  camera: CameraModel | None = None, T_head_cam: NDArray[np.float64] | None = None,
                  overwrite: bool = False, world: WorldMode | str = WorldMode.CLEAN,
+                 density: FieldDensity | str = FieldDensity.NORMAL,
                  on_frame: Callable[[int, int], None] | None = None) -> SimRunSummary:
     """Simulate ``scenario``'s open-loop script (``cycles`` gait cycles after the head
     manoeuvre; default: the script's length) and write the run log at ``out``.
 
     ``scenario``: a Scenario, a shipped scenario's name or a scenario file's path;
-    ``camera_noise``: CameraNoise or its value ("none", "rf"); ``world``: WorldMode or
-    its value ("clean", "hard": the hard camera's effects, before the radio link's).
-
-    ``on_frame(written, total)`` is called after each frame (for a progress bar).
-    Raises RunLogError when ``out`` holds a run log already (unless ``overwrite``).
+    ``camera_noise``, ``world``, ``density``: CameraNoise ("none", "rf"), WorldMode
+    ("clean", "hard": the hard camera's effects, before the radio link's), FieldDensity
+    ("normal", "dense": of a random field) or their values. ``on_frame(written,
+    total)`` is called after each frame (for a progress bar). Raises RunLogError when
+    ``out`` holds a run log already (unless ``overwrite``).
     """
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
@@ -165,22 +178,21 @@ def run_scripted(scenario: Scenario | str | Path, out: str | Path, *, seed: int 
         cam0, T0 = default_camera()
         camera = camera or cam0
         T_head_cam = T0 if T_head_cam is None else T_head_cam
-    scenario, sim = build_sim(scenario, seed, gait, truth, camera, T_head_cam, camera_noise,
-                              world)
+    scenario, sim, draw = build_sim(scenario, seed, gait, truth, camera, T_head_cam,
+                                    camera_noise, world, FieldDensity(density))
     kappas = scenario.kappa_schedule(gait, cycles)
     offsets = sim.head.manoeuvre_offsets()
     total = 1 + len(offsets) + len(kappas)
     meta = RunMeta(camera=camera, T_body_cam=sim.T_body_cam, source="sim",
                    gait=gait.to_dict(),
                    extra=sim_meta_extra(scenario, seed, camera_noise, sim, truth, T_head_cam,
-                                        len(kappas)))
+                                        len(kappas), draw))
     if overwrite:
         _clear_run(Path(out))
     start = scenario.start
     sim.reset(start.x_m, start.y_m, math.radians(start.yaw_deg))
     min_clear = math.inf
-    collided = False
-    reached = False
+    collided = reached = False
     path_m = 0.0
     with RunLogWriter(out, meta, overwrite=overwrite) as log:
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import Enum
 from importlib import resources
 from pathlib import Path
 
@@ -119,11 +120,39 @@ class FloorMark:
     radius_m: float = 0.005
 
 
+class FieldDensity(Enum):
+    """``normal``: the random field as its scenario file gives it; ``dense``: a passage
+    only a little wider than the head and more boxes (``RandomField.dense``)."""
+
+    NORMAL = "normal"
+    DENSE = "dense"
+
+
+@dataclass(frozen=True)
+class DenseField:
+    """What ``--density dense`` makes of a random field.
+
+    passage_over_head: the passage's width (twice the clearance from its centre line,
+    the head's swept spine) over the head's swept width (head width plus its sway both
+    sides, as the simulator's collision check counts it). boxes: boxes to place (the
+    rejection sampler places fewer once the field is full). box_gap_m: the smallest
+    gap between two boxes (m)."""
+
+    passage_over_head: float = 1.1
+    boxes: int = 54
+    box_gap_m: float = 0.01
+
+    def __post_init__(self) -> None:
+        if self.passage_over_head <= 1.0 or self.boxes < 0 or self.box_gap_m < 0:
+            raise ValueError("dense needs passage_over_head > 1, boxes >= 0, box_gap_m >= 0")
+
+
 @dataclass(frozen=True)
 class RandomField:
     """A random obstacle field drawn from the run's seed, between ``x0_m`` and ``x1_m``
     and within ``|y| <= half_width_m``, with a free passage (the open-loop script)
-    kept ``clearance_m`` away from every box edge."""
+    kept ``clearance_m`` away from every box edge and the boxes ``box_gap_m`` apart;
+    ``dense``: the field at ``FieldDensity.DENSE``."""
 
     x0_m: float = 0.5
     x1_m: float = 2.3
@@ -131,10 +160,14 @@ class RandomField:
     boxes: int = 18
     clearance_m: float = 0.16
     exit_x_m: float = 2.8
+    box_gap_m: float = 0.04
+    dense: DenseField = DenseField()
 
     def __post_init__(self) -> None:
-        if self.x1_m <= self.x0_m or self.half_width_m <= 0 or self.boxes < 0:
-            raise ValueError("random_field needs x1_m > x0_m, half_width_m > 0, boxes >= 0")
+        if (self.x1_m <= self.x0_m or self.half_width_m <= 0 or self.boxes < 0
+                or self.box_gap_m < 0):
+            raise ValueError("random_field needs x1_m > x0_m, half_width_m > 0, boxes >= 0, "
+                             "box_gap_m >= 0")
 
 
 @dataclass(frozen=True)
