@@ -87,8 +87,11 @@ def test_dense_is_seeded(dense):
     assert again == dense[0][0] and _digest(again) == _digest(dense[0][0])
     assert draw == dense[0][1]
     assert dense[1][0].boxes != dense[0][0].boxes
-    # Dense draws its own boxes: not the normal field's with more added.
-    assert dense[0][0].boxes[:18] != realize(FIELD, GAIT, 0).boxes
+    # The same passage as normal's for the seed, narrowed by boxes of its own.
+    normal, normal_draw = realize_field(FIELD, GAIT, 0)
+    assert dense[0][0].script == normal.script
+    assert dense[0][0].boxes[:18] != normal.boxes
+    assert dense[0][1].nearest_box_m < normal_draw.nearest_box_m / 2
 
 
 def test_dense_boxes_stand_apart(dense):

@@ -2,7 +2,7 @@
 many seeds; prints JSON (success rate, collisions, pose errors, runtimes, per seed).
 
     python tools/eval_navigate_field.py --seeds 0-19 [--scenario field] [--out DIR]
-        [--map-obstacles on|off] [--jobs N]
+        [--world clean|hard] [--density normal|dense] [--map-obstacles on|off] [--jobs N]
 
 Success: the true head passed the goal line without a collision. `--jobs N` runs N seeds
 at once (sgnav.fleet's worker processes, one thread each); the per-seed lines then come
@@ -31,14 +31,15 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
-def navigate_seed(job: tuple[str, Path, int, Any]) -> dict[str, Any]:
+def navigate_seed(job: tuple[str, Path, int, Any, str, str]) -> dict[str, Any]:
     """One seed's navigation (in a worker process): its row. ``job``: (scenario, log
-    directory, seed, NavigateConfig)."""
+    directory, seed, NavigateConfig, world, density)."""
     from sgnav.navigate_sim import navigate_sim
 
-    scenario, run_dir, seed, config = job
+    scenario, run_dir, seed, config, world, density = job
     t0 = time.perf_counter()
-    r = navigate_sim(scenario, run_dir, seed=seed, config=config).report
+    r = navigate_sim(scenario, run_dir, seed=seed, config=config, world=world,
+                     density=density).report
     return {
         "seed": seed, "stop_reason": r["stop_reason"], "reached_goal": r["reached_goal"],
         "collisions": r["collisions"], "cycles": r["cycles"],
@@ -61,6 +62,10 @@ def main() -> None:
     ap.add_argument("--seeds", default="0-19")
     ap.add_argument("--scenario", default="field")
     ap.add_argument("--out", default=None, help="keep the run logs here")
+    ap.add_argument("--world", choices=("clean", "hard"), default="clean",
+                    help="the clean simulator or the hard world (default clean)")
+    ap.add_argument("--density", choices=("normal", "dense"), default="normal",
+                    help="the random field's density (default normal)")
     ap.add_argument("--map-obstacles", choices=("on", "off"), default="on",
                     help="the map-point obstacle cue (default on)")
     ap.add_argument("--jobs", type=int, default=1, help="seeds at once (default 1)")
@@ -70,7 +75,8 @@ def main() -> None:
     config = NavigateConfig(map_obstacles=MapObstacleConfig(
         enabled=args.map_obstacles == "on"))
     seeds = parse_seeds(args.seeds)
-    jobs = [(args.scenario, root / f"seed{seed:03d}", seed, config) for seed in seeds]
+    jobs = [(args.scenario, root / f"seed{seed:03d}", seed, config, args.world, args.density)
+            for seed in seeds]
     found: list[dict[str, Any] | None] = [None] * len(jobs)
     failed = 0
     for outcome in run_jobs(navigate_seed, jobs, FleetConfig(jobs=args.jobs)):
@@ -86,7 +92,8 @@ def main() -> None:
     errs = sorted(x["final_pose_error_m"] / max(x["path_length_m"], 1e-9)
                   for x in rows if x["final_pose_error_m"] is not None)
     print(json.dumps({
-        "scenario": args.scenario, "map_obstacles": args.map_obstacles, "runs": len(rows),
+        "scenario": args.scenario, "world": args.world, "density": args.density,
+        "map_obstacles": args.map_obstacles, "runs": len(rows),
         "success": len(ok),
         "success_rate": len(ok) / max(len(rows), 1),
         "runs_with_collision": sum(1 for x in rows if x["collisions"]),
