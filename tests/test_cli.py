@@ -210,3 +210,5 @@ def test_batch_says_where_the_scale_came_from():
            "floor_switched_off": {"reason": "floor 0.5, odometry 1"}}
     assert scale_verdict(off) == ("scale from the odometry; the floor was switched off: "
                                   "floor 0.5, odometry 1")
+    restarted = scale_verdict({"init": "two_view", "map_restarts": 2})
+    assert restarted.startswith("scale: arbitrary") and "started over 2 time(s)" in restarted

@@ -97,7 +97,17 @@ def _run_one(args: argparse.Namespace, run_dir: str) -> int:
 
 
 def scale_verdict(report: dict[str, object]) -> str:
-    """One line on where the map's metric scale came from and whether its sources agree."""
+    """One line on where the map's metric scale came from and whether its sources agree
+    (and, after a monocular restart, that the parts' scales are tied only loosely)."""
+    line = _scale_sources_line(report)
+    restarts = report.get("map_restarts")
+    if isinstance(restarts, int) and restarts > 0:
+        line += (f"; the map started over {restarts} time(s) after tracking was lost, each "
+                 f"part's scale carried on from the motion before the loss")
+    return line
+
+
+def _scale_sources_line(report: dict[str, object]) -> str:
     sources = []
     if report.get("init") == "known_motion":
         sources.append("the known initial motion")
