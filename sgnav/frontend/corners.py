@@ -16,6 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 HALF_PATCH = 15  # ORB's orientation patch radius (px at the keypoint's level)
+# FAST's circle (3 px) and its 3x3 non-maximum suppression, with room to spare (px)
+FAST_HALO_PX = 8
 
 # Offsets (dy, dx) of the circular patch used for the intensity-centroid orientation.
 _dy, _dx = np.mgrid[-HALF_PATCH:HALF_PATCH + 1, -HALF_PATCH:HALF_PATCH + 1]
@@ -113,9 +115,9 @@ def _level_corners(img: NDArray[np.uint8], fast_hi: cv2.FastFeatureDetector,
     """FAST corners of one level inside the margin: (xy (N,2) px, response (N,), cell
     index (N,)); a cell without a corner at the first threshold takes the lower one's."""
 
-    def detect(fast: cv2.FastFeatureDetector, mask: NDArray[np.uint8] | None
+    def detect(fast: cv2.FastFeatureDetector
                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        kps = fast.detect(img, mask)
+        kps = fast.detect(img, None)
         if not kps:
             return np.zeros((0, 2)), np.zeros(0)
         xy = cv2.KeyPoint_convert(kps).astype(np.float64)
@@ -133,7 +135,7 @@ def _level_corners(img: NDArray[np.uint8], fast_hi: cv2.FastFeatureDetector,
         r = np.clip(((xy[:, 1] - margin) / ch).astype(np.int64), 0, rows - 1)
         return r * cols + c
 
-    xy_hi, resp_hi = detect(fast_hi, None)
+    xy_hi, resp_hi = detect(fast_hi)
     cell_hi = cells(xy_hi)
     empty = np.bincount(cell_hi, minlength=cols * rows) == 0
     if not empty.any():
@@ -144,8 +146,48 @@ def _level_corners(img: NDArray[np.uint8], fast_hi: cv2.FastFeatureDetector,
     mask = np.zeros((h, w), np.uint8)
     inner = cv2.resize(grid, (w - 2 * margin, h - 2 * margin), interpolation=cv2.INTER_NEAREST)
     mask[margin:h - margin, margin:w - margin] = inner
-    xy_lo, resp_lo = detect(fast_lo, mask)
+    xy_lo, resp_lo = masked_fast(img, fast_lo, mask)
     cell_lo = cells(xy_lo)
     lo = empty[cell_lo]
     return (np.concatenate([xy_hi, xy_lo[lo]]), np.concatenate([resp_hi, resp_lo[lo]]),
             np.concatenate([cell_hi, cell_lo[lo]]))
+
+
+def mask_rectangles(mask: NDArray[np.uint8]) -> list[tuple[int, int, int, int]]:
+    """(y0, y1, x0, x1) rectangles (px, ends exclusive) that tile the nonzero pixels of
+    ``mask`` (H,W) without overlap: each run of nonzero columns of each band of equal
+    rows."""
+    h = mask.shape[0]
+    on = mask != 0
+    starts = np.flatnonzero(np.r_[True, np.any(on[1:] != on[:-1], axis=1)])
+    out = []
+    for y0, y1 in zip(starts.tolist(), np.r_[starts[1:], h].tolist(), strict=True):
+        edges = np.flatnonzero(np.diff(np.r_[0, on[y0].view(np.int8), 0]))
+        out.extend((y0, y1, int(a), int(b)) for a, b in edges.reshape(-1, 2))
+    return out
+
+
+def masked_fast(img: NDArray[np.uint8], fast: cv2.FastFeatureDetector,
+                mask: NDArray[np.uint8]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(xy (N,2) px, response (N,)) of ``fast.detect(img, mask)``, in its (raster) order.
+
+    OpenCV runs FAST over the whole image and then drops what the mask hides; FAST and
+    its non-maximum suppression look FAST_HALO_PX around a pixel at most, so crops of
+    the mask's rectangles with that halo find the same corners at a fraction of the
+    cost where few cells are empty."""
+    h, w = img.shape
+    xy_parts, resp_parts = [np.zeros((0, 2))], [np.zeros(0)]
+    for y0, y1, x0, x1 in mask_rectangles(mask):
+        cy, cx = max(0, y0 - FAST_HALO_PX), max(0, x0 - FAST_HALO_PX)
+        kps = fast.detect(img[cy:min(h, y1 + FAST_HALO_PX), cx:min(w, x1 + FAST_HALO_PX)])
+        if not kps:
+            continue
+        xy = cv2.KeyPoint_convert(kps).astype(np.float64) + (cx, cy)
+        inside = ((xy[:, 0] >= x0) & (xy[:, 0] < x1) & (xy[:, 1] >= y0) & (xy[:, 1] < y1))
+        xy_parts.append(xy[inside])
+        resp = np.fromiter((k.response for k in kps), dtype=np.float64, count=len(kps))
+        resp_parts.append(resp[inside])
+    xy, resp = np.concatenate(xy_parts), np.concatenate(resp_parts)
+    # raster order, as one detection over the whole image lists its corners
+    order = np.argsort(xy[:, 1] * w + xy[:, 0], kind="stable")
+    return xy[order], resp[order]
