@@ -9,6 +9,7 @@ from sgnav.frontend.matching import (
     epipolar_pairs,
     guided_match,
     hamming,
+    hamming_pairs,
     mutual_matches,
     mutual_matches_among,
 )
@@ -24,6 +25,15 @@ def test_hamming_counts_differing_bits():
     b[1, 0] = 0b1011  # 3 bits
     b[2, :] = 255  # all 256 bits
     assert hamming(a, b).tolist() == [0, 3, 256]
+
+
+def test_hamming_pairs_equals_hamming_of_the_gathered_rows(rng):
+    a, b = _descriptors(rng, 50), _descriptors(rng, 70)
+    ia, ib = rng.integers(0, 50, 500), rng.integers(0, 70, 500)
+    d = hamming_pairs(a, b, ia, ib)
+    bits = np.unpackbits(a[ia] ^ b[ib], axis=1).sum(axis=1)
+    assert d.dtype == np.int32 and d.tolist() == bits.tolist()
+    assert hamming_pairs(a, b, ia[:0], ib[:0]).shape == (0,)
 
 
 def test_sparse_gate_matches_like_opencv(rng):

@@ -20,9 +20,31 @@ def hamming(a: NDArray[np.uint8], b: NDArray[np.uint8]) -> NDArray[np.int32]:
     a = np.ascontiguousarray(a)
     b = np.ascontiguousarray(b)
     if a.shape[1] % 8 == 0:
-        x = np.bitwise_xor(a.view(np.uint64), b.view(np.uint64))
-        return np.bitwise_count(x).sum(axis=1, dtype=np.int32)
+        return _word_sums(np.bitwise_count(np.bitwise_xor(a.view(np.uint64),
+                                                          b.view(np.uint64))))
     return _POPCOUNT[np.bitwise_xor(a, b)].sum(axis=1, dtype=np.int32)
+
+
+def hamming_pairs(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
+                  ia: NDArray[np.int64], ib: NDArray[np.int64]) -> NDArray[np.int32]:
+    """(P,) Hamming distance of each pair (desc_a[ia[p]], desc_b[ib[p]]): ``hamming``
+    without the (P,32) uint8 copies (gathering 64-bit words is several times faster)."""
+    desc_a = np.ascontiguousarray(desc_a)
+    desc_b = np.ascontiguousarray(desc_b)
+    if desc_a.shape[1] % 8:
+        return hamming(desc_a[ia], desc_b[ib])
+    x = np.take(desc_a.view(np.uint64), ia, axis=0)
+    x ^= np.take(desc_b.view(np.uint64), ib, axis=0)
+    return _word_sums(np.bitwise_count(x))
+
+
+def _word_sums(counts: NDArray[np.uint8]) -> NDArray[np.int32]:
+    """(N,) row sums of (N,W) per-word bit counts, a column at a time (a sum over axis 1
+    of so short rows is several times slower)."""
+    out = counts[:, 0].astype(np.int32)
+    for j in range(1, counts.shape[1]):
+        out += counts[:, j]
+    return out
 
 
 def _may_decide(dist: NDArray[np.int64], max_distance: int, ratio: float
@@ -66,7 +88,7 @@ def guided_match(pred_uv: FloatArray, radius_px: FloatArray, query_desc: NDArray
     q_idx, k_idx = q_idx[inside], k_idx[inside]
     if q_idx.size == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    dist = hamming(query_desc[q_idx], kp_desc[k_idx]).astype(np.int64)
+    dist = hamming_pairs(query_desc, kp_desc, q_idx, k_idx).astype(np.int64)
     keep = _may_decide(dist, max_distance, ratio)
     q_idx, k_idx, dist = q_idx[keep], k_idx[keep], dist[keep]
     if q_idx.size == 0:
@@ -172,7 +194,7 @@ def _mutual_matches_pairs(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
         return empty, empty
     ia = ia.astype(np.int64)
     ib = ib.astype(np.int64)
-    dist = hamming(desc_a[ia], desc_b[ib]).astype(np.int64)
+    dist = hamming_pairs(desc_a, desc_b, ia, ib).astype(np.int64)
     keep = _may_decide(dist, max_distance, ratio)
     ia, ib, dist = ia[keep], ib[keep], dist[keep]
     if ia.size == 0:
