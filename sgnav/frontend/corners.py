@@ -103,9 +103,10 @@ def spread_keypoints(gray: NDArray[np.uint8], n_features: int, n_levels: int,
         xy_i = np.rint(xy[keep]).astype(np.intp)
         angles = ic_angles_deg(img, xy_i)
         s = scale_factor**level
-        for (x, y), r, a in zip(xy[keep], resp[keep], angles, strict=True):
-            out.append(cv2.KeyPoint(float(x * s), float(y * s), 31.0 * s, float(a),
-                                    float(r), level))
+        # plain floats from tolist(): a float() per value took 4x the time
+        u_px, v_px = (xy[keep, 0] * s).tolist(), (xy[keep, 1] * s).tolist()
+        out.extend(cv2.KeyPoint(u, v, 31.0 * s, a, r, level) for u, v, a, r in zip(
+            u_px, v_px, angles.tolist(), resp[keep].tolist(), strict=True))
     return out
 
 
