@@ -167,22 +167,21 @@ def epipolar_pairs(lines: NDArray[np.float32], pts: FloatArray, gate_px: float,
     In blocks of ``rows`` lines through one buffer: the whole N x M distance matrix (900
     x 900 float32, 3.2 MB) was a fresh allocation per call, and the new-landmark step
     took 14.0-16.2 ms a keyframe with it against 11.0-14.9 in blocks (tools/bench_slam.py,
-    three runs each; docs/localization.md, "Per frame" step 6).
+    three runs each; docs/localization.md, "Per frame" step 6). The gate's booleans go
+    into one (N,M) array and one flatnonzero: a flatnonzero per block cost a third more.
     """
     n, m = lines.shape[0], pts.shape[0]
     if n == 0 or m == 0:
         return np.zeros(0, np.int64)
     pts_h = np.ascontiguousarray(np.c_[pts, np.ones(m)].T, dtype=np.float32)  # (3,M)
     dist = np.empty((min(rows, n), m), np.float32)
-    near = np.empty(dist.shape, bool)
-    out = []
+    near = np.empty((n, m), bool)
     for start in range(0, n, rows):
         k = min(rows, n - start)
         d = np.matmul(lines[start:start + k], pts_h, out=dist[:k])
         np.abs(d, out=d)
-        np.less_equal(d, gate_px, out=near[:k])
-        out.append(np.flatnonzero(near[:k]) + start * m)
-    return np.concatenate(out)
+        np.less_equal(d, gate_px, out=near[start:start + k])
+    return np.flatnonzero(near)
 
 
 def _mutual_matches_pairs(desc_a: NDArray[np.uint8], desc_b: NDArray[np.uint8],
