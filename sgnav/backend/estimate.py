@@ -72,6 +72,8 @@ class EstimateMirror:
             self._active[lm] = active
 
     def _grow(self, lm: int) -> None:
+        if lm < self._known.size:  # the three arrays grow together
+            return
         self._xyz = grown(self._xyz, lm, _GROW_LANDMARKS)
         self._known = grown(self._known, lm, _GROW_LANDMARKS)
         self._active = grown(self._active, lm, _GROW_LANDMARKS)

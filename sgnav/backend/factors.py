@@ -99,10 +99,11 @@ class FactorRegistry:
         return fid
 
     def _store_projection(self, fid: int, f: Factor) -> None:
-        self._kf = grown(self._kf, fid, _GROW_FACTORS, -1)
-        self._lm = grown(self._lm, fid, _GROW_FACTORS, -1)
-        self._uv = grown(self._uv, fid, _GROW_FACTORS)
-        self._level = grown(self._level, fid, _GROW_FACTORS)
+        if fid >= self._kf.shape[0]:  # the four arrays grow together
+            self._kf = grown(self._kf, fid, _GROW_FACTORS, -1)
+            self._lm = grown(self._lm, fid, _GROW_FACTORS, -1)
+            self._uv = grown(self._uv, fid, _GROW_FACTORS)
+            self._level = grown(self._level, fid, _GROW_FACTORS)
         self._kf[fid] = f.kf
         self._lm[fid] = f.lm
         self._uv[fid] = f.uv
