@@ -157,15 +157,17 @@ def _level_corners(img: NDArray[np.uint8], fast_hi: cv2.FastFeatureDetector,
 def mask_rectangles(mask: NDArray[np.uint8]) -> list[tuple[int, int, int, int]]:
     """(y0, y1, x0, x1) rectangles (px, ends exclusive) that tile the nonzero pixels of
     ``mask`` (H,W) without overlap: each run of nonzero columns of each band of equal
-    rows."""
-    h = mask.shape[0]
-    on = mask != 0
-    starts = np.flatnonzero(np.r_[True, np.any(on[1:] != on[:-1], axis=1)])
-    out = []
-    for y0, y1 in zip(starts.tolist(), np.r_[starts[1:], h].tolist(), strict=True):
-        edges = np.flatnonzero(np.diff(np.r_[0, on[y0].view(np.int8), 0]))
-        out.extend((y0, y1, int(a), int(b)) for a, b in edges.reshape(-1, 2))
-    return out
+    rows, bands top to bottom and runs left to right."""
+    h, w = mask.shape
+    starts = np.flatnonzero(np.r_[True, np.any(mask[1:] != mask[:-1], axis=1)])
+    ends = np.r_[starts[1:], h]
+    on = np.zeros((starts.size, w + 2), np.int8)
+    on[:, 1:-1] = mask[starts] != 0
+    # the runs' starts and ends alternate along each band's row (row-major nonzero)
+    band, x = np.nonzero(np.diff(on, axis=1))
+    band, x = band[::2], x.reshape(-1, 2)
+    return list(zip(starts[band].tolist(), ends[band].tolist(), x[:, 0].tolist(),
+                    x[:, 1].tolist(), strict=True))
 
 
 def masked_fast(img: NDArray[np.uint8], fast: cv2.FastFeatureDetector,
