@@ -79,11 +79,13 @@ def test_batch_on_real_footage_is_metric_and_ahead_of_dead_reckoning(
     assert report["scale_sources"]["disagreement"] is None
 
 
-def test_a_monocular_run_lost_for_frames_starts_over_and_tracks_on(tmp_path):
-    """Three black frames mid-run lose a monocular run (no odometry to bridge them):
-    the map starts over with a new two-view start after them, held where the motion
-    before the loss leads, and the run tracks on; without the restart it is lost for
-    good."""
+def _plain_import_with(tmp_path: Path, black: tuple[int, ...],
+                       still_after: int | None = None) -> Path:
+    """KITTI 06 imported without odometry, frames ``black`` replaced by black images and,
+    with ``still_after``, the three frames after that one by copies of it (a camera
+    that stops)."""
+    import shutil
+
     import cv2
     import numpy as np
 
@@ -92,10 +94,34 @@ def test_a_monocular_run_lost_for_frames_starts_over_and_tracks_on(tmp_path):
     subprocess.run([sys.executable, "-m", "sgnav", "import", "kitti", str(src), "--poses",
                     str(src / "poses.txt"), "--out", str(run_dir)], check=True,
                    capture_output=True, cwd=REPO)
-    for i in (20, 21, 22):
-        frame = run_dir / "frames" / f"{i:06d}.png"
-        frame.unlink()  # a hard link to the dataset's image: replaced, not overwritten
-        cv2.imwrite(str(frame), np.zeros((370, 1226), np.uint8))
+    frames = run_dir / "frames"
+    for i in range(still_after + 1, still_after + 4) if still_after is not None else ():
+        (frames / f"{i:06d}.png").unlink()  # a hard link to the dataset's image
+        shutil.copyfile(src / "image_0" / f"{still_after:06d}.png", frames / f"{i:06d}.png")
+    for i in black:
+        (frames / f"{i:06d}.png").unlink()
+        cv2.imwrite(str(frames / f"{i:06d}.png"), np.zeros((370, 1226), np.uint8))
+    return run_dir
+
+
+def test_a_monocular_run_that_stopped_before_it_was_lost_starts_over_at_a_usable_unit(
+        tmp_path):
+    """The camera stands still for three frames, then three black frames lose it: the
+    motion per frame before the loss is nil, so the new start takes half the old map's
+    typical keyframe step as its unit (a unit of nil made a start of 8 landmarks, lost
+    again at once: 3 restarts, 41 frames tracked)."""
+    run_dir = _plain_import_with(tmp_path, (20, 21, 22), still_after=16)
+    report = run_batch(run_dir, tmp_path / "res", BatchConfig())
+    assert report["status"] == "ok"
+    assert report["map_restarts"] <= 2 and report["frames_tracked"] >= 43  # measured 2, 44
+
+
+def test_a_monocular_run_lost_for_frames_starts_over_and_tracks_on(tmp_path):
+    """Three black frames mid-run lose a monocular run (no odometry to bridge them):
+    the map starts over with a new two-view start after them, held where the motion
+    before the loss leads, and the run tracks on; without the restart it is lost for
+    good."""
+    run_dir = _plain_import_with(tmp_path, (20, 21, 22))
     mono = BatchConfig()  # the defaults: a run without odometry records is monocular
     report = run_batch(run_dir, tmp_path / "res", mono)
     assert report["status"] == "ok" and report["map_restarts"] == 1

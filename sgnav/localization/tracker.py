@@ -201,6 +201,15 @@ class Tracker:
         T_world_cam[:3, :3] = (self._smoother.pose(kf) @ turned @ T_bc)[:3, :3]
         return T_world_cam @ T_cb
 
+    def _typical_step_m(self) -> float:
+        """The median distance between consecutive keyframes of the map so far (its
+        units); 0 with fewer than two keyframes."""
+        order = self._mapper.order
+        if len(order) < 2:
+            return 0.0
+        P = np.array([self._smoother.pose(kf)[:3, 3] for kf in order])
+        return float(np.median(np.linalg.norm(np.diff(P, axis=0), axis=1)))
+
     def _restarts_now(self, feats: Features) -> bool:
         """Whether a run without odometry, lost ``restart_after_lost`` frames in a row,
         starts over here: nothing else would bring the pose back once the camera has
@@ -214,6 +223,7 @@ class Tracker:
         its predicted pose ``T_pred`` by a prior (no landmark and no odometry tie it to
         the old map), the new start's unit the last tracked motion per frame."""
         st, mapper = self._state, self._mapper
+        step_m = self._typical_step_m()
         kf = mapper.new_keyframe(inp.index, feats, T_pred, False, prior=True)
         mapper.kf_of_frame[inp.index] = kf
         mapper.last_kf = kf
@@ -223,7 +233,9 @@ class Tracker:
         st.initialized = False
         st.init_attempts = 0
         st.restarts += 1
-        st.restart_step_m = float(np.linalg.norm(st.velocity_T[:3, 3]))
+        # a camera that stood still or turned in place before the loss moved next to
+        # nothing: the new start's unit is then half the old map's typical step
+        st.restart_step_m = max(float(np.linalg.norm(st.velocity_T[:3, 3])), 0.5 * step_m)
         st.last_body = T_pred
         st.frame_refs.append(FrameRef(inp.index, inp.t, kf, np.eye(4)))
         log.info("frame %d: lost %d frames, the map starts over from here", inp.index,
