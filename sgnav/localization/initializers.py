@@ -151,7 +151,7 @@ class TwoViewInitializer:
         if not moved:
             # No odometry, or none that moved: the camera may be turning in place; its
             # orientation is tracked while the translation waits for parallax.
-            turned = self._turned(ref, feats)
+            turned = turn_from_matches(self._rig, cfg, ref.features, feats)
         if turned is not None:
             st.frames_rotation_only += 1
             st.frame_refs.append(FrameRef(inp.index, inp.t, mapper.last_kf, turned))
@@ -167,18 +167,13 @@ class TwoViewInitializer:
         return np.linalg.matrix_power(self._state.velocity_T,
                                       max(self._mapper.frames_since_kf, 1))
 
-    def _turned(self, ref: Keyframe, feats: Features) -> FloatArray | None:
-        """Body motion (4,4) from keyframe ``ref``: a turn about the camera centre found
-        from the matches alone, or None."""
-        return turn_from_matches(self._rig, self._config, ref.features, feats)
-
     def _start(self, inp: FrameInput, feats: Features, ref: Keyframe, T_a: FloatArray,
                T_ab: FloatArray) -> FrameResult:
         """The map's start at this frame: a keyframe at ``T_a @ T_ab``."""
         st, mapper, sm = self._state, self._mapper, self._smoother
-        T_ab = self._in_old_unit(T_ab)
-        T_b = T_a @ T_ab
         frames = max(mapper.frames_since_kf, 1)  # since the reference keyframe
+        T_ab = self._in_old_unit(T_ab, frames)
+        T_b = T_a @ T_ab
         empty = np.zeros(0, np.int64)
         st.lost_streak = 0
         kf = mapper.make_keyframe(inp.index, feats, T_b, empty, empty, allow_unlinked=True)
@@ -198,17 +193,17 @@ class TwoViewInitializer:
         log.info("two-view init at frame %d: %d landmarks", inp.index, n)
         return FrameResult(inp.index, inp.t, True, kf, n, n, 0.0, update_ms)
 
-    def _in_old_unit(self, T_ab: FloatArray) -> FloatArray:
+    def _in_old_unit(self, T_ab: FloatArray, frames: int) -> FloatArray:
         """``T_ab`` of a new start without odometry after a restart, its translation
-        scaled to the motion per frame before tracking was lost times the frames since
-        the restart (the old map's unit carried on); otherwise ``T_ab`` as it is."""
+        scaled to the motion per frame before tracking was lost times the ``frames``
+        since the restart (the old map's unit carried on); otherwise ``T_ab`` as it is."""
         st = self._state
         step = float(np.linalg.norm(T_ab[:3, 3]))
         if self._config.odometry.use_factors or not st.restarts or st.restart_step_m <= 0.0 \
                 or step < 1e-9:
             return T_ab
         out = T_ab.copy()
-        out[:3, 3] *= st.restart_step_m * max(self._mapper.frames_since_kf, 1) / step
+        out[:3, 3] *= st.restart_step_m * frames / step
         return out
 
     def _motion(self, ref: Keyframe, feats: Features, T_odo: FloatArray) -> FloatArray | None:

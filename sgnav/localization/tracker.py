@@ -236,7 +236,6 @@ class Tracker:
         # a camera that stood still or turned in place before the loss moved next to
         # nothing: the new start's unit is then half the old map's typical step
         st.restart_step_m = max(float(np.linalg.norm(st.velocity_T[:3, 3])), 0.5 * step_m)
-        st.last_body = T_pred
         st.frame_refs.append(FrameRef(inp.index, inp.t, kf, np.eye(4)))
         log.info("frame %d: lost %d frames, the map starts over from here", inp.index,
                  st.lost_streak)
