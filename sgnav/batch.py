@@ -244,6 +244,7 @@ class _Results:
             "frames_lost": stats.frames_lost,
             "frames_rotation_only": stats.frames_rotation_only,
             "map_restarts": stats.map_restarts,
+            "init_rotation_corrections": stats.init_rotation_corrections,
             "frames_unreadable": timings.unreadable,
             "frames_torn": timings.torn,
             "landmarks": int(len(ids)),

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sgnav.frontend.triangulation import TriangulationChecks, triangulate
+from sgnav.geometry import hat, so3_exp
 
 FloatArray = NDArray[np.float64]
 
@@ -244,3 +245,71 @@ def rotation_only(K: FloatArray, uv_a: FloatArray, uv_b: FloatArray, min_inliers
     if count < min_inliers or count < 0.5 * n:
         return None
     return R_b_a.T
+
+
+def _sampson(E: FloatArray, xa: FloatArray, xb: FloatArray) -> FloatArray:
+    """Signed Sampson distances (N,) of normalized matches xa, xb (N,3) to ``E``."""
+    Ea = xa @ E.T
+    Eb = xb @ E
+    num = np.sum(xb * Ea, axis=1)
+    den = np.sqrt(Ea[:, 0] ** 2 + Ea[:, 1] ** 2 + Eb[:, 0] ** 2 + Eb[:, 1] ** 2) + 1e-15
+    return num / den
+
+
+def rotation_for_translation(K: FloatArray, uv_a: FloatArray, uv_b: FloatArray,
+                             T_a_b_known: FloatArray, axes_b: FloatArray, sigma_px: float,
+                             min_inliers: int, seed: int = 0) -> tuple[FloatArray, int] | None:
+    """The rotation ``R_a_b`` (3,3) of camera b in camera a that, with the translation of
+    ``T_a_b_known`` (4,4; camera b in camera a, metric) held, best explains the matched
+    ideal pixels (N,2) each, correcting the known rotation about the unit axes ``axes_b``
+    (3,k) of camera b alone; and its inlier count. None with fewer than ``min_inliers``.
+
+    For a motion whose translation is known better than its rotation (a head manoeuvre
+    commanded to the millimetre, on a head that rolls and pitches a few degrees): RANSAC's
+    essential matrix picks the inliers, and a Gauss-Newton fit (Huber-weighted Sampson
+    distances) corrects the rotation. A turn about ``z x t`` (a pan, for a sideways step)
+    moves points along their epipolar lines just as depth does, so the images alone
+    cannot give it: the caller's axes say what may move (the head's roll and pitch),
+    and a roll's share of pan follows from its share of turn about the optical axis."""
+    n = uv_a.shape[0]
+    t_ab = T_a_b_known[:3, 3]
+    if n < max(min_inliers, 8) or np.linalg.norm(t_ab) < 1e-9:
+        return None
+    cv2.setRNGSeed(seed)
+    try:
+        E, mask = cv2.findEssentialMat(uv_a, uv_b, K, cv2.RANSAC, 0.999,
+                                       np.sqrt(_CHI2_1DOF) * sigma_px)
+    except cv2.error:
+        return None
+    if E is None or E.shape != (3, 3):
+        return None
+    inl = mask.ravel().astype(bool)
+    if inl.sum() < min_inliers:
+        return None
+    R_b_a = T_a_b_known[:3, :3].T
+    t_b_a = -R_b_a @ t_ab
+    t_b_a = t_b_a / np.linalg.norm(t_b_a)
+    basis = np.asarray(axes_b, dtype=float).reshape(3, -1)
+    Kinv = np.linalg.inv(K)
+    xa = np.c_[uv_a[inl], np.ones(inl.sum())] @ Kinv.T
+    xb = np.c_[uv_b[inl], np.ones(inl.sum())] @ Kinv.T
+    sigma_n = sigma_px / (0.5 * (K[0, 0] + K[1, 1]))
+    huber = 1.345 * sigma_n
+    for _ in range(10):
+        r0 = _sampson(hat(t_b_a) @ R_b_a, xa, xb)
+        J = np.empty((r0.size, basis.shape[1]))
+        for k in range(basis.shape[1]):  # numeric Jacobian: two or three parameters
+            J[:, k] = (_sampson(hat(t_b_a) @ so3_exp(1e-6 * basis[:, k]) @ R_b_a, xa, xb)
+                       - r0) / 1e-6
+        a = np.abs(r0)
+        wts = np.where(a <= huber, 1.0, huber / np.maximum(a, 1e-15))
+        H = J.T @ (J * wts[:, None])
+        step = -np.linalg.solve(H + 1e-12 * np.eye(basis.shape[1]), J.T @ (wts * r0))
+        R_b_a = so3_exp(basis @ step) @ R_b_a
+        if np.linalg.norm(step) < 1e-8:
+            break
+    r = _sampson(hat(t_b_a) @ R_b_a, xa, xb)
+    count = int(np.count_nonzero(np.abs(r) < np.sqrt(_CHI2_1DOF) * sigma_n))
+    if count < min_inliers:
+        return None
+    return R_b_a.T, count

@@ -48,6 +48,10 @@ class TrackingConfig:
     max_match_distance: int = 64  # descriptor (Hamming) limit of the guided matching
     prior: PriorConfig = field(default_factory=PriorConfig)  # windows for 640 px wide images
     refine: RefineConfig = field(default_factory=RefineConfig)  # the pose refinement
+    # the camera's roll and pitch spread is measured over this many latest tracked frames
+    # (a head that wobbles beyond the odometry's stated noise); 0: the stated noise only
+    tilt_window: int = 20
+    tilt_min_frames: int = 2  # measured frames (manoeuvre or tracked) before the spread is used
 
 
 @dataclass(frozen=True)
@@ -100,7 +104,12 @@ class FloorConfig:
 
 @dataclass(frozen=True)
 class InitConfig:
-    """The start without a known initial motion."""
+    """The map's start: the known head manoeuvre, else the two-view initialization."""
+
+    # the images correct the manoeuvre's known rotation when they disagree with it by
+    # more than this many of its stated sigmas (0: the known motion as stated)
+    known_rotation_check_sigmas: float = 3.0
+    known_rotation_max_rad: float = 0.2  # a larger disagreement is a bad fit: not taken
 
     two_view: TwoViewConfig = field(default_factory=TwoViewConfig)  # two-view geometry
     two_view_max_frames: int = 10  # frames tried before odometry-only keyframes start

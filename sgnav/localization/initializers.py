@@ -18,8 +18,8 @@ from sgnav.backend.smoother import Smoother
 from sgnav.errors import LocalizationError
 from sgnav.frontend.features import Features
 from sgnav.frontend.matching import mutual_matches
-from sgnav.frontend.two_view import scale_to_odometry, two_view_pose
-from sgnav.geometry import per_frame_motion
+from sgnav.frontend.two_view import rotation_for_translation, scale_to_odometry, two_view_pose
+from sgnav.geometry import per_frame_motion, rotation_angle
 from sgnav.localization.calibration_blocks import CalibrationBlocks
 from sgnav.localization.config import LocalizerConfig
 from sgnav.localization.inputs import FrameInput, InitMotion
@@ -66,13 +66,14 @@ class KnownMotionInitializer:
         if kf_a is None:
             raise LocalizationError(f"init_motion refers to frame {im.frame_a}, not a keyframe")
         T_a = sm.pose(kf_a)
-        T_ab_body = rig.T_body_cam @ im.T_a_b @ rig.T_cam_body
+        T_a_b, sigma_rot = self._checked_rotation(mapper.keyframes[kf_a].features, feats, im)
+        T_ab_body = rig.T_body_cam @ T_a_b @ rig.T_cam_body
         T_b = T_a @ T_ab_body
         kf_b = mapper.new_keyframe(inp.index, feats, T_b, True)
         st.initialized = True
         st.init_model = "known_motion"
         mapper.kf_of_frame[inp.index] = kf_b
-        cov = np.diag([im.sigma_rot_rad**2] * 3 + [im.sigma_trans_m**2] * 3)
+        cov = np.diag([sigma_rot**2] * 3 + [im.sigma_trans_m**2] * 3)
         sm.add_between(kf_a, kf_b, T_ab_body, cov)
         created = mapper.triangulate_pair(mapper.keyframes[kf_a], T_a, mapper.keyframes[kf_b],
                                           T_b, known_pose=True)
@@ -92,6 +93,40 @@ class KnownMotionInitializer:
                  inp.index, created, matched)
         return FrameResult(inp.index, inp.t, created + matched > 0, kf_b, created + matched,
                            created + matched, 0.0, stats.update_ms)
+
+    def _checked_rotation(self, feats_a: Features, feats_b: Features, im: InitMotion
+                          ) -> tuple[FloatArray, float]:
+        """The manoeuvre's camera motion ``T_a_b`` (4,4) and its rotation sigma (rad): as
+        stated, or, when the images put the rotation more than
+        ``known_rotation_check_sigmas`` of its sigma away (a head that rolls and pitches
+        beyond its gait map), the images' rotation with the known translation, its sigma
+        widened to the disagreement. Its epipolar gate would refuse the true matches."""
+        cfg, rig = self._config.initialization, self._rig
+        if cfg.known_rotation_check_sigmas <= 0:
+            return im.T_a_b, im.sigma_rot_rad
+        qa, qb = mutual_matches(feats_a.descriptors, feats_b.descriptors,
+                                self._config.tracking.max_match_distance, 0.8, None)
+        sigma_px = cfg.two_view.sigma_px * max(1.0, rig.camera.width / 640.0) ** 0.5
+        # the head rolls and pitches (about the body's x and y), it does not turn
+        axes_cam = rig.T_cam_body[:3, :3] @ np.eye(3)[:, :2]
+        fit = rotation_for_translation(rig.K, feats_a.uv_ideal[qa], feats_b.uv_ideal[qb],
+                                       im.T_a_b, axes_cam, sigma_px, cfg.two_view.min_inliers)
+        if fit is None:
+            return im.T_a_b, im.sigma_rot_rad
+        R_a_b, inliers = fit
+        off = rotation_angle(im.T_a_b[:3, :3].T @ R_a_b)
+        # how far the head is off its commanded pose, frame to frame: the tracker's first
+        # measure of the camera's roll and pitch spread
+        self._state.tilts_rad.append(off)
+        if off <= cfg.known_rotation_check_sigmas * im.sigma_rot_rad \
+                or off > cfg.known_rotation_max_rad:
+            return im.T_a_b, im.sigma_rot_rad
+        log.info("init frame %d: the images turn the known motion by %.2f deg (%d inliers)",
+                 im.frame_b, np.degrees(off), inliers)
+        self._state.init_rotation_corrections += 1
+        T_a_b = im.T_a_b.copy()
+        T_a_b[:3, :3] = R_a_b
+        return T_a_b, max(im.sigma_rot_rad, off)
 
 
 class OdometryInitializer:

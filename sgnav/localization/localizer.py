@@ -61,6 +61,7 @@ class LocalizerStats:
     init_model: str | None
     frames_rotation_only: int = 0  # tracked frames (before the map) whose turn alone was found
     map_restarts: int = 0  # new two-view starts after tracking was lost (no odometry)
+    init_rotation_corrections: int = 0  # manoeuvre frames whose known rotation the images corrected
 
 
 @dataclass(frozen=True)
@@ -236,7 +237,8 @@ class Localizer:
         tracked = sum(1 for r in self._results if r.tracked)
         return LocalizerStats(len(self._results), tracked, len(self._results) - tracked,
                               len(self._mapper.order), self._state.init_model,
-                              self._state.frames_rotation_only, self._state.restarts)
+                              self._state.frames_rotation_only, self._state.restarts,
+                              self._state.init_rotation_corrections)
 
     def recoveries(self) -> list[SolverRecovery]:
         """What the back end did so far to solve an indeterminate system, in order."""

@@ -4,6 +4,8 @@ local map, and culling of landmarks rarely found where predicted."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -12,6 +14,7 @@ from sgnav.backend.smoother import Smoother
 from sgnav.errors import LocalizationError
 from sgnav.frontend.features import Features
 from sgnav.frontend.matching import epipolar_pairs, guided_match, mutual_matches_among
+from sgnav.frontend.motion_prior import tilt_sigma
 from sgnav.frontend.triangulation import project, triangulate
 from sgnav.geometry import hat
 from sgnav.localization.calibration_blocks import CalibrationBlocks
@@ -45,6 +48,9 @@ class Mapper:
         self.last_kf: int | None = None
         self.segments_since_kf: list[Segment] = []
         self.frames_since_kf = 0
+        # the tracked frames' forward shortfall since the last keyframe (m): a slip the
+        # odometry did not see, which the next odometry factor must allow
+        self.slip_since_kf_m = 0.0
         # keyframe -> (the keyframe before it, the odometry's step between them (m))
         self.odometry_steps: dict[int, tuple[int, float]] = {}
 
@@ -62,9 +68,25 @@ class Mapper:
             level = (cfg.planar.sigma_tilt_rad, cfg.planar.sigma_z_m)
         self._smoother.add_keyframe(kf, T_world_body, prior=prior, prior_level_sigmas=level)
         if not prior and not is_init and cfg.planar.sigma_z_m is not None:
+            # the measured spread is of a frame against the one before: each frame's own
+            # tilt about level is 1/sqrt(2) of it
+            sigma_tilt = max(cfg.planar.sigma_tilt_rad, self.tilt_excess() / np.sqrt(2.0))
             self._smoother.add_planar_prior(kf, T_world_body, cfg.planar.sigma_z_m,
-                                            cfg.planar.sigma_tilt_rad)
+                                            sigma_tilt)
         return kf
+
+    def tilt_excess(self) -> float:
+        """Per-axis sigma (rad) of the camera's roll and pitch from one frame to the next
+        as measured on the latest frames, when wider than the odometry's stated one (a
+        head that rolls and pitches beyond its gait map: it must widen the tracker's
+        search and gate and the graph's tilt priors, or its frames are refused and its
+        poses pulled level); 0 when not (the settings already cover the stated one)."""
+        cfg = self._config.tracking
+        stated = self._rig.noise.sigma_roll_pitch_rad
+        if cfg.tilt_window <= 0:
+            return 0.0
+        sigma = tilt_sigma(self._state.tilts_rad, stated, cfg.tilt_min_frames)
+        return sigma if sigma > stated else 0.0
 
     def make_keyframe(self, frame: int, feats: Features, T_est: FloatArray,
                       inlier_kp: NDArray[np.int64], inlier_lm: NDArray[np.int64],
@@ -83,6 +105,12 @@ class Mapper:
         if odo.use_factors:
             T_rel, cov = compose_segments(self.segments_since_kf, noise)
             self.odometry_steps[kf] = (prev, float(np.linalg.norm(T_rel[:3, 3])))
+            sigma_tilt = self.tilt_excess()
+            if sigma_tilt > noise.sigma_roll_pitch_rad:
+                noise = replace(noise, sigma_roll_pitch_rad=sigma_tilt)
+            if self.slip_since_kf_m > 0.0:
+                cov = cov.copy()
+                cov[0, 0] += self.slip_since_kf_m**2
             cov6 = between_covariance(cov, noise)
             if odo.calibrate_turn_bias or odo.calibrate_speed_scale:
                 rows = np.array([(s.v_mps, s.omega_rps, s.dt_s)
@@ -96,6 +124,7 @@ class Mapper:
             raise LocalizationError("keyframe without landmarks and without odometry")
         self.segments_since_kf = []
         self.frames_since_kf = 0
+        self.slip_since_kf_m = 0.0
         rec = self.keyframes[kf]
         for kp, lm in zip(inlier_kp, inlier_lm, strict=True):
             rec.lm_of_kp[kp] = lm

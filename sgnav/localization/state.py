@@ -125,3 +125,7 @@ class TrackState:
     # a restart's metres per frame (the last tracked motion's): the new start's unit
     restart_step_m: float = 0.0
     init_model: str | None = None
+    # the latest tracked frames' out-of-plane angles against their prediction (rad)
+    tilts_rad: list[float] = field(default_factory=list)
+    # known-manoeuvre frames whose rotation the images corrected (a head off its gait map)
+    init_rotation_corrections: int = 0

@@ -14,7 +14,12 @@ from sgnav.backend.odometry import Segment, compose_segments
 from sgnav.backend.smoother import Smoother
 from sgnav.frontend.features import Features
 from sgnav.frontend.matching import guided_match, mutual_matches
-from sgnav.frontend.motion_prior import consistent_with_prediction, search_radii
+from sgnav.frontend.motion_prior import (
+    consistent_with_prediction,
+    planar_delta,
+    search_radii,
+    slip_shortfall,
+)
 from sgnav.frontend.pose_refine import prior_information, refine_body_pose
 from sgnav.frontend.triangulation import project
 from sgnav.frontend.two_view import rotation_only
@@ -38,6 +43,7 @@ class _Match:
     n_matches: int
     inlier_kp: NDArray[np.int64]
     inlier_lm: NDArray[np.int64]
+    slip_m: float = 0.0  # forward shortfall against the prediction, within the slip allowance
 
 
 def turn_from_matches(rig: Rig, config: LocalizerConfig, ref: Features,
@@ -81,6 +87,10 @@ class Tracker:
             res.guided = True
             return res
         np.add.at(mapper.landmarks.found, m.inlier_lm, 1)
+        mapper.slip_since_kf_m += m.slip_m
+        if cfg.tracking.tilt_window > 0:
+            st.tilts_rad.append(planar_delta(T_pred, m.T_est)[1])
+            del st.tilts_rad[:-cfg.tracking.tilt_window]
         assert st.last_body is not None
         st.lost_streak = 0
         st.velocity_T = np.linalg.inv(st.last_body) @ m.T_est
@@ -122,7 +132,8 @@ class Tracker:
             & (uv_pred[:, 1] > -20) & (uv_pred[:, 1] < height + 20)
         vis_idx = np.nonzero(vis)[0]
         lms.visible[ids[vis_idx]] += 1  # the local map's ids are distinct
-        radii = search_radii(rig.K, z[vis_idx], cov_pred, cfg.tracking.prior, widen)
+        excess = self._mapper.tilt_excess()  # 0: the stated tilt, in the windows' base_px
+        radii = search_radii(rig.K, z[vis_idx], cov_pred, cfg.tracking.prior, widen, excess)
         desc = lms.descriptor[ids[vis_idx]]
         q, k = guided_match(uv_pred[vis_idx], radii, desc, feats.uv_ideal,
                             feats.descriptors, cfg.tracking.max_match_distance)
@@ -131,13 +142,17 @@ class Tracker:
             return out
         lm_sel = vis_idx[q]
         info = prior_information(cov_pred, rig.noise.sigma_z_m * 2,
-                                 rig.noise.sigma_roll_pitch_rad * 2)
+                                 max(rig.noise.sigma_roll_pitch_rad, excess) * 2)
         T_ref, inl, _err = refine_body_pose(rig.K, rig.T_body_cam, T_pred, info,
                                             P[lm_sel], feats.uv_ideal[k], cfg.tracking.refine)
         out.inliers = int(inl.sum())
+        assert self._state.last_body is not None
+        step_m = float((np.linalg.inv(self._state.last_body) @ T_pred)[0, 3])
         if out.inliers >= cfg.tracking.min_inliers and consistent_with_prediction(
-                T_pred, T_ref, cov_pred, cfg.tracking.prior):
+                T_pred, T_ref, cov_pred, cfg.tracking.prior, sigma_tilt_rad=excess,
+                step_m=step_m):
             out.tracked = True
+            out.slip_m = slip_shortfall(T_pred, T_ref, step_m, cfg.tracking.prior)
             out.T_est = T_ref
             out.inlier_kp = k[inl]
             out.inlier_lm = ids[lm_sel[inl]]

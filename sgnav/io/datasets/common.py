@@ -329,7 +329,9 @@ def _terrain_settings(terrain: str, h: float) -> dict[str, Any]:
         # mm (TUM)).
         return {"note": "flat floor: planar priors and the world-frame floor prior",
                 "localizer": {"floor_frame": "world", "floor_band_m": 0.09 * h,
-                              "floor_sigma_m": 0.067 * h, "floor_max_distance_m": None}}
+                              "floor_sigma_m": 0.067 * h, "floor_max_distance_m": None,
+                              # wheels and hands do not slip as a gait does
+                              "prior": {"slip_frac": 0.0}}}
     if terrain == Terrain.ROAD:
         # A street climbs up to ~1 m per 100 m and banks by a degree or two: per
         # constraint (one frame, ~1 m on KITTI) z is free to ~2 % of the camera height
@@ -354,7 +356,7 @@ def _terrain_settings(terrain: str, h: float) -> dict[str, Any]:
                               "reassociation": {"max_distance_m": 12.0 * h},
                               "prior": {"max_out_of_plane_m": 0.1 * h,
                                         "max_out_of_plane_rad": 0.05,
-                                        "gate_floor_xy_m": 0.05 * h}},
+                                        "gate_floor_xy_m": 0.05 * h, "slip_frac": 0.0}},
                 # the odometry's non-slipping point (a rear axle) lies up to a metre or
                 # so from the camera: on KITTI 01's on-ramp 0.55 m, 2.5 cm sideways a
                 # frame at 2.6 deg a frame, which a no-slip factor forced into the yaw
@@ -364,7 +366,7 @@ def _terrain_settings(terrain: str, h: float) -> dict[str, Any]:
             "localizer": {"planar_sigma_z_m": None, "floor_prior": False,
                           "prior": {"max_out_of_plane_m": 10.0 * h,
                                     "max_out_of_plane_rad": 0.5,
-                                    "gate_floor_xy_m": 0.1 * h}},
+                                    "gate_floor_xy_m": 0.1 * h, "slip_frac": 0.0}},
             "odometry_noise": {"sigma_z_m": 0.2 * h, "sigma_roll_pitch_rad": 0.2}}
 
 
