@@ -5,6 +5,8 @@ spread, and the motion prior's slip allowance."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -116,3 +118,18 @@ def test_navigation_in_the_hard_world_reaches_the_goal(run_cli, tmp_path):
     report = json.loads((tmp_path / "nav" / "report.json").read_text())
     assert report["stop_reason"] == "goal" and report["collisions"] == 0
     assert report["final_pose_error_percent"] < 3.0
+
+
+def test_a_blocked_blind_cycle_holds_rather_than_loops(tmp_path):
+    """Hard field seed 1 with blind cycles allowed: after its holds, tracking still lost,
+    the blind cycle's plan was blocked; the loop neither moved nor took a frame, and span
+    forever at cycle 57 (the lost streak never grew). It must end."""
+    code = ("from sgnav.navigate import NavigateConfig\n"
+            "from sgnav.navigate_sim import navigate_sim\n"
+            f"r = navigate_sim('field', {str(tmp_path / 'nav')!r}, seed=1, world='hard',"
+            " config=NavigateConfig(max_blind_cycles=3))\n"
+            "print(r.stop_reason.value)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=240, check=False)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split()[-1] in ("blocked", "tracking_lost", "goal", "max_cycles")

@@ -264,6 +264,10 @@ class _NavLoop:
         else:
             self.stats.blind_cycles += 1
             self.gait_step()
+            if self.blocked_streak:
+                # blocked while blind: it neither moved nor took a frame, and the lost
+                # streak would never grow; the blocked rule holds and looks again
+                return self.blocked_step()
         return None
 
     def blocked_step(self) -> StopReason | None:
