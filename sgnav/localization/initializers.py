@@ -106,7 +106,7 @@ class KnownMotionInitializer:
             return im.T_a_b, im.sigma_rot_rad
         qa, qb = mutual_matches(feats_a.descriptors, feats_b.descriptors,
                                 self._config.tracking.max_match_distance, 0.8, None)
-        sigma_px = cfg.two_view.sigma_px * max(1.0, rig.camera.width / 640.0) ** 0.5
+        sigma_px = cfg.two_view.sigma_px * rig.pixel_noise_scale()
         # the head rolls and pitches (about the body's x and y), it does not turn
         axes_cam = rig.T_cam_body[:3, :3] @ np.eye(3)[:, :2]
         fit = rotation_for_translation(rig.K, feats_a.uv_ideal[qa], feats_b.uv_ideal[qb],
@@ -263,7 +263,7 @@ class TwoViewInitializer:
                                 cfg.tracking.max_match_distance, 0.8, allowed)
         if qa.size < two_view.min_inliers:
             return None
-        sigma = two_view.sigma_px * max(1.0, rig.camera.width / 640.0) ** 0.5
+        sigma = two_view.sigma_px * rig.pixel_noise_scale()
         prior = rig.T_cam_body @ T_odo @ rig.T_body_cam if cfg.odometry.use_factors else None
         res = two_view_pose(rig.K, ref.features.uv_ideal[qa], feats.uv_ideal[qb],
                             replace(two_view, sigma_px=sigma), T_a_b_prior=prior)

@@ -37,6 +37,11 @@ class Rig:
         T_body_cam = np.asarray(T_body_cam, dtype=float)
         return cls(camera, camera.K.copy(), T_body_cam, np.linalg.inv(T_body_cam), noise)
 
+    def pixel_noise_scale(self) -> float:
+        """The factor on pixel-noise settings stated for a 640 px wide image:
+        sqrt(width / 640), never below 1 (wider images, more pixels of the same blur)."""
+        return max(1.0, self.camera.width / 640.0) ** 0.5
+
 
 @dataclass
 class Keyframe:

@@ -55,7 +55,7 @@ def turn_from_matches(rig: Rig, config: LocalizerConfig, ref: Features,
                             config.tracking.max_match_distance, 0.8, None)
     R_a_b = rotation_only(rig.K, ref.uv_ideal[qa], feats.uv_ideal[qb],
                           config.tracking.min_inliers,
-                          2.0 * max(1.0, rig.camera.width / 640.0) ** 0.5)
+                          2.0 * rig.pixel_noise_scale())
     if R_a_b is None:
         return None
     T_cam = np.eye(4)
