@@ -117,7 +117,7 @@ class KnownMotionInitializer:
         off = rotation_angle(im.T_a_b[:3, :3].T @ R_a_b)
         # how far the head is off its commanded pose, frame to frame: the tracker's first
         # measure of the camera's roll and pitch spread
-        self._state.tilts_rad.append(off)
+        self._mapper.record_tilt(off)
         if off <= cfg.known_rotation_check_sigmas * im.sigma_rot_rad \
                 or off > cfg.known_rotation_max_rad:
             return im.T_a_b, im.sigma_rot_rad

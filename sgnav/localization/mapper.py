@@ -75,6 +75,15 @@ class Mapper:
                                             sigma_tilt)
         return kf
 
+    def record_tilt(self, angle_rad: float) -> None:
+        """One sample of the camera's frame-to-frame roll and pitch (the out-of-plane
+        angle, rad), kept among the latest ``tracking.tilt_window``."""
+        window = self._config.tracking.tilt_window
+        if window <= 0:
+            return
+        self._state.tilts_rad.append(angle_rad)
+        del self._state.tilts_rad[:-window]
+
     def tilt_excess(self) -> float:
         """Per-axis sigma (rad) of the camera's roll and pitch from one frame to the next
         as measured on the latest frames, when wider than the odometry's stated one (a

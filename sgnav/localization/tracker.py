@@ -88,9 +88,7 @@ class Tracker:
             return res
         np.add.at(mapper.landmarks.found, m.inlier_lm, 1)
         mapper.slip_since_kf_m += m.slip_m
-        if cfg.tracking.tilt_window > 0:
-            st.tilts_rad.append(planar_delta(T_pred, m.T_est)[1])
-            del st.tilts_rad[:-cfg.tracking.tilt_window]
+        mapper.record_tilt(planar_delta(T_pred, m.T_est)[1])
         assert st.last_body is not None
         st.lost_streak = 0
         st.velocity_T = np.linalg.inv(st.last_body) @ m.T_est
