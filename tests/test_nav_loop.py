@@ -179,6 +179,46 @@ def test_narrow_near_obstacles_are_dropped_wide_and_edge_ones_kept():
     assert out.sum() == g.sum() + 1
 
 
+def test_a_tall_obstacle_seen_from_an_earlier_viewpoint_still_stops_the_robot():
+    """The tall stop rule also takes the tall obstacles of the last viewpoints: a wall
+    2.5 cm ahead of the head that this frame labels ground (a shadowed foot) but the
+    frame 5 cm back saw stops the path; a hold at the same place does not push that
+    earlier view out; with no memory, or a clear earlier view, the path stays open."""
+    from dataclasses import replace
+
+    from sgnav.geometry import planar_pose
+    from sgnav.io.gait_files import default_gait
+    from sgnav.navigate import NavSetup
+    from sgnav.navigate.perception import PerceptionFusion
+    from sgnav.plan.planner import PerceptionPlanner
+    from tests.plan_helpers import flat_scene_mask, sim_camera
+
+    camera, T_body_cam = sim_camera()
+    gait = default_gait()
+    setup = NavSetup(camera, T_body_cam, gait, goal_x_m=None)
+    free = np.ones((camera.height, camera.width), dtype=bool)
+    wall = [(0.085, 0.5, -0.5, 0.5)]  # world x, y; the body now at the origin
+    then_pose = (-0.05, 0.0, 0.0)
+    then = flat_scene_mask(wall, pose=np.array(then_pose))
+    T_now, T_then = planar_pose(0.0, 0.0, 0.0), planar_pose(*then_pose)
+
+    def cues(config, earlier_cue):
+        planner = PerceptionPlanner(camera, T_body_cam, gait, None)
+        step = planner.step(None, T_now, 0, traversable=free)
+        fusion = PerceptionFusion(planner, None, setup, config)
+        fusion.remember_tall_cue(earlier_cue, T_then)
+        fusion.remember_tall_cue(free, T_now)
+        fusion.remember_tall_cue(free, T_now)  # a hold: the same viewpoint again
+        fusion.tall_cue = free
+        return fusion.blocking_cues(step, T_now)
+
+    config = NavigateConfig()
+    assert config.stop_when_tall_blocked and not config.stop_when_blocked
+    assert cues(config, then) == ["tall"]
+    assert cues(config, free) == []
+    assert cues(replace(config, tall_memory_frames=0), then) == []
+
+
 DEAD_END = """
 name: dead_end
 description: a corridor too narrow to turn in, closed 0.7 m ahead
@@ -234,8 +274,11 @@ script:
 def test_a_wall_the_map_does_not_see_stops_the_robot_by_its_tall_obstacles(tmp_path):
     """With the map cue off, the classifier's tall obstacles (the wall rises to the
     image's top) stop the robot in front of a wall it cannot turn away from; without
-    that stop it drives into it (measured, seed 1: blocked after 10 cycles at 2.8 cm
-    clearance; without, 4 collisions). The wall was at 0.45 m until 2026-12-17: the
+    that stop it drives into it (measured, seed 1: blocked after 9 cycles at 6.4 cm
+    clearance; without, 4 collisions). Close up the classifier labels the wall's
+    shadowed foot ground: without the earlier viewpoints' tall cues the stop came at
+    2.8 cm, or never when tracking held better (a 10-inlier threshold: 4 collision
+    frames). The wall was at 0.45 m until 2026-12-17: the
     head's outer corner sweeps about 0.36 m ahead in a quarter turn, so the robot could
     turn away there, and with the odometry's capture-jitter term it did (no collision,
     40 cycles along the wall)."""

@@ -102,3 +102,27 @@ def test_blind_strip_rule(rule):
     assert chk.check(pose, bottom_blocked, prev_free)[0] == expect
     expect = PoseStatus.BLOCKED if rule is BlindRule.PREVIOUS_FRAME else PoseStatus.FREE
     assert chk.check(pose, free, prev_blocked)[0] == expect
+
+
+def test_an_earlier_frame_blocks_only_where_it_saw_an_obstacle():
+    """``blocked_in_view`` judges poses against an earlier frame's mask: blocked where a
+    footprint point it saw is not traversable, never for what it did not see (its blind
+    strip, beyond its range) nor for its own floor."""
+    camera, T_body_cam = sim_camera()
+    cfg = FootprintConfig(shape=FootprintShape.RECTANGLE, front_m=0.03, rear_m=0.02)
+    chk = FootprintChecker(camera, T_body_cam, cfg)
+    rect = (0.20, 0.26, -0.03, 0.05)  # in the earlier frame's body frame
+    then = flat_scene_mask([rect])
+    rng = np.random.default_rng(5)
+    poses = np.column_stack([rng.uniform(0.12, 0.4, 2000), rng.uniform(-0.12, 0.12, 2000),
+                             rng.uniform(-0.6, 0.6, 2000)])
+    truth = overlaps_rect(footprint_corners(poses, cfg), rect)
+    assert 0.1 < truth.mean() < 0.9
+    hit = chk.blocked_in_view(poses, then)
+    assert np.mean(hit == truth) >= 0.99, np.mean(hit == truth)
+    # All blocked then, but unseen by that frame: its blind strip, its own floor, and
+    # beyond its range count free (the current frame's check judges those).
+    blocked = np.zeros_like(then)
+    unseen = np.array([[0.02, 0.0, 0.0], [0.0, 0.0, 0.0], [2.6, 0.0, 0.0]])
+    assert not chk.blocked_in_view(unseen, blocked).any()
+    assert chk.blocked_in_view(np.array([0.3, 0.0, 0.0]), blocked)

@@ -77,6 +77,7 @@ class NavigateConfig:
     stop_when_map_blocked: stop rule on the map's obstacle points alone (needs map_obstacles).
     stop_when_tall_blocked: stop rule on the classifier's tall obstacles alone.
     tall_obstacle_rows: block rows a non-ground run needs to count as tall.
+    tall_memory_frames: earlier viewpoints whose tall obstacles also block the path.
     min_obstacle_blocks: near-field obstacles narrower than this are dropped (0, 1: off).
     command_mode: how a cycle is commanded (see CommandMode).
     shape_frames_per_cycle: joint-angle frames per cycle in SHAPE mode.
@@ -101,6 +102,7 @@ class NavigateConfig:
     stop_when_map_blocked: bool = True
     stop_when_tall_blocked: bool = True
     tall_obstacle_rows: int = 3
+    tall_memory_frames: int = 2
     min_obstacle_blocks: int = 1
     command_mode: CommandMode = CommandMode.GAIT
     shape_frames_per_cycle: int = 24

@@ -10,13 +10,14 @@ from numpy.typing import NDArray
 
 from sgnav.localization.localizer import Localizer
 from sgnav.navigate.config import NavigateConfig, NavSetup
-from sgnav.plan.controller import planar_from_T, planar_in_frame
+from sgnav.plan.controller import planar_from_T, planar_in_frame, wrap_angle
 from sgnav.plan.footprint import PoseStatus
 from sgnav.plan.map_obstacles import mark_map_obstacles, obstacle_points
 from sgnav.plan.planner import PerceptionPlanner, StepResult
 from sgnav.plan.segmentation import blocks_to_mask, boundary_rule, tall_obstacles_only
 
 FloatArray = NDArray[np.float64]
+_SAME_VIEW_M, _SAME_VIEW_RAD = 0.005, 0.02  # closer viewpoints than this are one
 
 
 def suppress_narrow_obstacles(block_ground: NDArray[np.bool_], min_width_blocks: int,
@@ -60,6 +61,9 @@ class PerceptionFusion:
         self.map_obstacle_pixels: list[int] = []
         self.map_cue: NDArray[np.bool_] | None = None  # the last frame's map cue alone
         self.tall_cue: NDArray[np.bool_] | None = None  # its tall obstacles alone
+        # Tall cues of earlier viewpoints (cue, T_world_body), oldest first, the last one
+        # the current frame's: one place seen from a standstill keeps one entry.
+        self._tall_seen: list[tuple[NDArray[np.bool_], FloatArray]] = []
 
     def traversable(self, image: NDArray[np.uint8], T_world_body: FloatArray
                     ) -> NDArray[np.bool_]:
@@ -81,9 +85,24 @@ class PerceptionFusion:
         if self.config.stop_when_tall_blocked:
             tall = tall_obstacles_only(ground, self.config.tall_obstacle_rows)
             self.tall_cue = blocks_to_mask(boundary_rule(tall), h, w, block_px)
+            self.remember_tall_cue(self.tall_cue, T_world_body)
         if self.config.map_obstacles.enabled:
             mask = self._mark_map_obstacles(mask, block_px, T_world_body)
         return mask
+
+    def remember_tall_cue(self, cue: NDArray[np.bool_], T_world_body: FloatArray) -> None:
+        """Keep ``cue`` (H, W), seen from ``T_world_body`` (4,4), as the newest tall cue,
+        in place of the last one when the robot has not moved since (one viewpoint, one
+        entry), with ``tall_memory_frames`` earlier viewpoints before it."""
+        T = np.asarray(T_world_body, dtype=float)
+        if self._tall_seen:
+            T_last = self._tall_seen[-1][1]
+            moved_m = float(np.linalg.norm(T[:2, 3] - T_last[:2, 3]))
+            turned = abs(wrap_angle(planar_from_T(T)[2] - planar_from_T(T_last)[2]))
+            if moved_m < _SAME_VIEW_M and turned < _SAME_VIEW_RAD:
+                self._tall_seen.pop()
+        self._tall_seen.append((cue, T))
+        del self._tall_seen[: -(self.config.tall_memory_frames + 1)]
 
     def _mark_map_obstacles(self, mask: NDArray[np.bool_], block_px: int,
                             T_world_body: FloatArray) -> NDArray[np.bool_]:
@@ -120,17 +139,21 @@ class PerceptionFusion:
             cues.append("mask")
         for name, on, cue in (("map", cfg.stop_when_map_blocked, self.map_cue),
                               ("tall", cfg.stop_when_tall_blocked, self.tall_cue)):
-            if on and cue is not None and (self.free_ahead_m(step, T_world_body, cue)
-                                           < one_cycle_m):
+            earlier = self._tall_seen[:-1] if name == "tall" else []
+            if on and cue is not None and (self.free_ahead_m(step, T_world_body, cue,
+                                                             earlier) < one_cycle_m):
                 cues.append(name)
         return cues
 
     def free_ahead_m(self, step: StepResult, T_world_body: FloatArray,
-                     mask: NDArray[np.bool_] | None = None) -> float:
+                     mask: NDArray[np.bool_] | None = None,
+                     earlier: list[tuple[NDArray[np.bool_], FloatArray]] | None = None
+                     ) -> float:
         """Length (m) of the followed path from the robot's nearest waypoint on: the
         part of the chosen candidate that was seen free; with ``mask``, the whole chosen
         candidate up to its first pose that ``mask`` alone blocks (checked from the
-        estimated body pose ``T_world_body``)."""
+        estimated body pose ``T_world_body``), or that one of the ``earlier`` masks
+        (mask, T_world_body of its frame) saw blocked where it saw the floor."""
         plan = self.planner.plan
         if plan is None:
             return 0.0
@@ -140,7 +163,13 @@ class PerceptionFusion:
         else:
             w = plan.candidates_world[plan.selection.chosen][near:]
             rel = planar_in_frame(planar_from_T(T_world_body), w)
-            blocked = np.nonzero(self.planner.checker.check(rel, mask) == PoseStatus.BLOCKED)[0]
+            hit = self.planner.checker.check(rel, mask) == PoseStatus.BLOCKED
+            for m_then, T_then in earlier or []:
+                # A block mislabelled ground from near (a wall's shadowed foot) is not
+                # freed by the one frame that sees it so.
+                hit |= self.planner.checker.blocked_in_view(
+                    planar_in_frame(planar_from_T(T_then), w), m_then)
+            blocked = np.nonzero(hit)[0]
             if blocked.size:
                 w = w[: blocked[0]]
         xy = w[:, :2]

@@ -297,6 +297,20 @@ class FootprintChecker:
         status[np.any(blocked, axis=-1)] = PoseStatus.BLOCKED
         return status
 
+    def blocked_in_view(self, poses: FloatArray, traversable: BoolArray) -> BoolArray:
+        """Per pose (...,) (x_m, y_m, yaw_rad in this mask's body frame): whether a
+        footprint point off the robot's own floor falls on a non-traversable pixel of
+        ``traversable`` (H, W). Unseen points count as free: this is the check of an
+        earlier frame's mask, whose blind strip the current frame judges."""
+        mask = np.asarray(traversable, dtype=bool)
+        xy = self.footprint_points(poses)
+        uv, ok = self.project_floor(xy)
+        visible = self._in_image(uv, ok)
+        visible &= (np.hypot(xy[..., 0] - self._cam_xy[0], xy[..., 1] - self._cam_xy[1])
+                    <= self.config.max_range_m)
+        off_robot = xy[..., 0] > self._front_extent
+        return np.any(visible & off_robot & ~self._lookup(mask, uv, visible), axis=-1)
+
     def _forward_of_camera(self, xy: FloatArray) -> FloatArray:
         c, s = np.cos(self._cam_yaw), np.sin(self._cam_yaw)
         return c * (xy[..., 0] - self._cam_xy[0]) + s * (xy[..., 1] - self._cam_xy[1])
