@@ -91,6 +91,11 @@ def test_kitti_truth_is_the_source_poses_in_the_world_frame(kitti_seq, kitti_imp
     assert loc["odometry_noise"]["speed_frac_std"] == pytest.approx(0.03)
     # a digital camera does not tear; real images get corners on every level and cell
     assert loc["orb"] == {"repair_tearing": False, "detector": "per_level"}
+    # a dataset camera sees hundreds of corners: a frame needs more pose inliers than the
+    # snake's blurred floor gives a tracked frame
+    from sgnav.io.datasets.common import IMPORT_MIN_INLIERS
+    from sgnav.localization.config import TrackingConfig
+    assert loc["localizer"]["min_inliers"] == IMPORT_MIN_INLIERS > TrackingConfig().min_inliers
 
 
 def test_kitti_import_as_accurate_as_native(forward_run, kitti_import, tmp_path):  # noqa: F811

@@ -43,7 +43,7 @@ class OdometryConfig:
 class TrackingConfig:
     """Tracking a frame against the local map."""
 
-    min_inliers: int = 15  # pose-refinement inliers for a frame to count as tracked
+    min_inliers: int = 10  # pose-refinement inliers for a tracked frame (imports: 15)
     local_map_keyframes: int = 8  # the local map: landmarks of this many latest keyframes
     max_match_distance: int = 64  # descriptor (Hamming) limit of the guided matching
     prior: PriorConfig = field(default_factory=PriorConfig)  # windows for 640 px wide images

@@ -275,6 +275,8 @@ IMPORT_PIXEL_SIGMA_PX = 1.0
 IMPORT_MAX_DEPTH_H = 75.0
 # The two-view initialization's least median parallax on imported sequences (rad).
 IMPORT_TWO_VIEW_PARALLAX_RAD = 0.008
+# The pose-refinement inliers a frame of an imported sequence needs to count as tracked.
+IMPORT_MIN_INLIERS = 15
 
 
 # The odometry noise stated for external odometry unless the user states it: fractional
@@ -303,6 +305,9 @@ def localization_settings(terrain: str, camera_height_m: float) -> dict[str, Any
         raise DatasetError(f"unknown terrain {terrain!r} (known: {', '.join(Terrain.ALL)})")
     h = float(camera_height_m)
     settings = _terrain_settings(terrain, h)
+    # A dataset's camera sees hundreds of corners a frame: fewer than 15 pose inliers
+    # there is a bad fit, not a hard frame (10 took KITTI 01's Sim(3) from 0.11 to 0.14 m).
+    settings["localizer"]["min_inliers"] = IMPORT_MIN_INLIERS
     settings["localizer"]["backend"] = {"pixel_sigma_px": IMPORT_PIXEL_SIGMA_PX,
                                         "max_depth_m": IMPORT_MAX_DEPTH_H * 1.2 * h}
     # Far points (facades, trees) stay in view for many frames and hold the rotation: the
