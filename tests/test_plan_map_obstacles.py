@@ -4,7 +4,12 @@ import pytest
 from sgnav.errors import PlanError
 from sgnav.geometry import planar_pose
 from sgnav.plan.footprint import FootprintChecker, FootprintConfig, PoseStatus
-from sgnav.plan.map_obstacles import MapObstacleConfig, mark_map_obstacles, obstacle_points
+from sgnav.plan.map_obstacles import (
+    MapObstacleConfig,
+    mark_map_obstacles,
+    obstacle_points,
+    supported,
+)
 from tests.plan_helpers import sim_camera
 
 BLOCK_PX = 40
@@ -85,3 +90,20 @@ def test_the_config_and_the_mask_are_checked():
     camera, T_body_cam = sim_camera()
     with pytest.raises(PlanError):
         mark_map_obstacles(np.ones((10, 10), bool), camera, T_body_cam, np.zeros((0, 3)), 40)
+
+
+def test_a_lone_point_is_no_obstacle_a_cluster_is():
+    """Radius outlier removal: the corners of a box face (within 3 cm of each other)
+    support each other; a point 26 cm from them (a mismatch) has no neighbour."""
+    rng = np.random.default_rng(6)
+    face = np.column_stack([np.full(6, 0.6), rng.uniform(-0.26, -0.24, 6),
+                            rng.uniform(0.06, 0.08, 6)])
+    lone = np.array([[0.54, 0.004, 0.051]])
+    pts = np.vstack([face, lone])
+    assert supported(pts, 0.03, 1).tolist() == [True] * 6 + [False]
+    assert supported(pts, 0.03, 0).all()
+    assert not supported(pts[[0, 6]], 0.03, 1).any()  # two far-apart points: neither
+    assert supported(pts, 0.3, 1).all()  # a radius that reaches the face
+    assert supported(np.zeros((0, 3)), 0.03, 1).shape == (0,)
+    with pytest.raises(PlanError):
+        MapObstacleConfig(min_neighbours=-1)

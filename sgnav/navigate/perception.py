@@ -12,7 +12,7 @@ from sgnav.localization.localizer import Localizer
 from sgnav.navigate.config import NavigateConfig, NavSetup
 from sgnav.plan.controller import planar_from_T, planar_in_frame, wrap_angle
 from sgnav.plan.footprint import PoseStatus
-from sgnav.plan.map_obstacles import mark_map_obstacles, obstacle_points
+from sgnav.plan.map_obstacles import mark_map_obstacles, obstacle_points, supported
 from sgnav.plan.planner import PerceptionPlanner, StepResult
 from sgnav.plan.segmentation import blocks_to_mask, boundary_rule, tall_obstacles_only
 
@@ -119,6 +119,9 @@ class PerceptionFusion:
             cand = np.nonzero(sel)[0]
             parallax = self.localizer.parallax_rad([int(ids[i]) for i in cand])
             sel[cand[parallax < cfg.min_parallax_rad]] = False
+        if cfg.min_neighbours > 0 and np.any(sel):
+            cand = np.nonzero(sel)[0]
+            sel[cand[~supported(P[cand], cfg.neighbour_radius_m, cfg.min_neighbours)]] = False
         # The cue alone (it only clears pixels: marking ``mask`` is ``mask & cue``).
         self.map_cue = mark_map_obstacles(np.ones_like(mask, dtype=bool), self.setup.camera,
                                           T_wc, P[sel], block_px, cfg.min_depth_m)

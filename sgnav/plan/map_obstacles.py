@@ -49,7 +49,11 @@ class MapObstacleConfig:
     cameras subtend at it (first to last keyframe) must reach this (1 deg): near the
     focus of expansion the forward-moving camera sees a point with almost no parallax,
     its depth, and so its height, is ill-determined, and floor points there came out
-    over 5 cm high on `paper` (the caller applies it, see ``Smoother.parallax_rad``)."""
+    over 5 cm high on `paper` (the caller applies it, see ``Smoother.parallax_rad``).
+    min_neighbours: other obstacle points a point needs within ``neighbour_radius_m`` to
+    count (the caller applies it last, see ``supported``): a solid thing shows several
+    corners, a mismatched point stands alone (hard field seed 41: one point 26 cm from
+    any box, 7 cm ahead, stopped the run)."""
 
     enabled: bool = True
     min_height_m: float = 0.05
@@ -58,6 +62,8 @@ class MapObstacleConfig:
     min_observations: int = 2
     min_depth_m: float = 0.02
     min_parallax_rad: float = 0.0175
+    min_neighbours: int = 1
+    neighbour_radius_m: float = 0.03
 
     def __post_init__(self) -> None:
         if not 0.0 < self.min_height_m < self.max_height_m:
@@ -66,6 +72,9 @@ class MapObstacleConfig:
             raise PlanError("map obstacles need a positive max_range_m and min_depth_m")
         if self.min_parallax_rad < 0:
             raise PlanError("map obstacles need min_parallax_rad >= 0")
+        if self.min_neighbours < 0 or self.neighbour_radius_m <= 0:
+            raise PlanError("map obstacles need min_neighbours >= 0 and a positive "
+                            "neighbour_radius_m")
 
 
 def obstacle_points(points_world: FloatArray, observations: NDArray[np.int64],
@@ -83,6 +92,16 @@ def obstacle_points(points_world: FloatArray, observations: NDArray[np.int64],
     return ((P[:, 2] > config.min_height_m) & (P[:, 2] < config.max_height_m)
             & (rng <= config.max_range_m) & (z_cam > config.min_depth_m)
             & (n_obs >= config.min_observations))
+
+
+def supported(points_world: FloatArray, radius_m: float, min_neighbours: int) -> BoolArray:
+    """Which points (N,3) (m) have at least ``min_neighbours`` others within ``radius_m``
+    (3-D distance): radius outlier removal."""
+    P = np.asarray(points_world, dtype=float).reshape(-1, 3)
+    if min_neighbours <= 0:
+        return np.ones(len(P), dtype=bool)
+    d2 = np.sum((P[:, None, :] - P[None, :, :]) ** 2, axis=-1)
+    return np.sum(d2 <= radius_m * radius_m, axis=1) - 1 >= min_neighbours
 
 
 def mark_map_obstacles(traversable: BoolArray, camera: CameraModel, T_world_cam: FloatArray,
