@@ -239,20 +239,22 @@ script:
 @pytest.mark.slow
 def test_a_dead_end_seen_in_the_map_stops_the_robot_before_the_wall(tmp_path):
     """With nowhere to turn, the map's points on the closing wall stop the robot
-    (``blocked``) before it touches the wall; without the stop it drives into it."""
+    (``blocked``) before it touches the wall, the tall-obstacle rule off so that the map
+    cue stops it alone; without the stop it drives into it."""
     from dataclasses import replace
 
     scenario = tmp_path / "dead_end.yaml"
     scenario.write_text(DEAD_END)
-    config = NavigateConfig(max_cycles=40, stop_when_map_blocked=True)
+    config = NavigateConfig(max_cycles=40, stop_when_map_blocked=True,
+                            stop_when_tall_blocked=False)
     stopped = navigate_sim(scenario, tmp_path / "stop", seed=1, config=config).report
     assert stopped["stop_reason"] == StopReason.BLOCKED.value, stopped
     assert stopped["collisions"] == 0 and stopped["min_clearance_m"] > 0
     holds = [e for e in read_run(tmp_path / "stop").events
              if e.kind == "hold" and e["reason"] == "blocked"]
-    assert holds and all("map" in e["cues"] for e in holds), [e.data for e in holds]
+    assert holds and all(e["cues"] == ["map"] for e in holds), [e.data for e in holds]
     driven = navigate_sim(scenario, tmp_path / "drive", seed=1, config=replace(
-        config, stop_when_map_blocked=False, stop_when_tall_blocked=False)).report
+        config, stop_when_map_blocked=False)).report
     assert driven["collisions"] > 0, driven
 
 

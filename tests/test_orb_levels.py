@@ -5,7 +5,9 @@ import cv2
 import numpy as np
 
 from sgnav.camera import CameraModel
-from sgnav.frontend.features import OrbConfig, OrbExtractor, level_offset_px
+from sgnav.frontend.corners import level_quotas
+from sgnav.frontend.features import Detector, OrbConfig, OrbExtractor, level_offset_px
+from tests.test_corners import _texture as fine_texture
 
 
 def _texture(seed: int, w: int = 640, h: int = 480) -> np.ndarray:
@@ -60,3 +62,22 @@ def test_coarse_level_keypoints_are_not_shifted_up_left():
         b_fixed = _mirror_bias(ex.extract, img, axis, levels)
         assert b_raw < 0.6 * expected, (axis, b_raw)   # OpenCV's: up/left by ~0.8 px
         assert abs(b_fixed) < 0.3, (axis, b_fixed)      # corrected
+
+
+def test_a_blurred_frame_keeps_every_levels_share_of_keypoints():
+    """The default pick is per level: a blurred, finely textured frame still gets each
+    pyramid level's geometric share. The pooled pick by response drifts to the coarse levels there
+    (none of 1000 on level 0 at a 4 px blur), which locate coarsely."""
+    camera = CameraModel(640, 480, np.array([[420.0, 0, 319.5], [0, 420.0, 239.5],
+                                             [0, 0, 1]]), np.zeros(5))
+    blurred = cv2.cvtColor(cv2.GaussianBlur(fine_texture(1, 640, 480), (0, 0), 4.0),
+                           cv2.COLOR_GRAY2BGR)
+    config = OrbConfig()
+    assert config.detector is Detector.PER_LEVEL
+    per_level = np.bincount(OrbExtractor(camera, config).extract(blurred).octave,
+                            minlength=config.n_levels)
+    quotas = level_quotas(1000, config.n_levels, config.scale_factor)
+    assert np.all(per_level >= 0.9 * quotas), (per_level, quotas)
+    pooled = np.bincount(OrbExtractor(camera, OrbConfig(detector=Detector.POOLED))
+                         .extract(blurred).octave, minlength=config.n_levels)
+    assert pooled[:2].sum() < 0.25 * per_level[:2].sum(), pooled

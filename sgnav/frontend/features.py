@@ -44,7 +44,9 @@ class OrbConfig:
     edge_px: int = 16  # border without keypoints (px, per 640x480, scaled by the area)
     level_offset: bool = False  # add OpenCV's half-level-pixel offset (level_offset_px)
     repair_tearing: bool = True  # shift a torn band (sgnav.frontend.tearing) back first
-    detector: Detector = Detector.POOLED  # how corners are chosen (Detector)
+    # how corners are chosen (Detector): per level, since on a blurred frame the pooled
+    # pick of the strongest corners drifts to the coarse levels, which locate coarsely
+    detector: Detector = Detector.PER_LEVEL
     cell_px: int = 32  # PER_LEVEL: cell size in each level's own pixels
 
     def to_dict(self) -> dict[str, object]:
@@ -108,7 +110,7 @@ def level_offset_px(octave: NDArray[np.int32], scale_factor: float) -> FloatArra
 
 
 class OrbExtractor:
-    """Grid-bucketed ORB for one camera."""
+    """ORB spread over the image (and, per level, over the pyramid) for one camera."""
 
     def __init__(self, camera: CameraModel, config: OrbConfig | None = None):
         self.camera = camera
