@@ -276,7 +276,7 @@ script:
 def test_a_wall_the_map_does_not_see_stops_the_robot_by_its_tall_obstacles(tmp_path):
     """With the map cue off, the classifier's tall obstacles (the wall rises to the
     image's top) stop the robot in front of a wall it cannot turn away from; without
-    that stop it drives into it (measured, seed 1: blocked after 9 cycles at 6.4 cm
+    that stop it drives into it (measured, seed 1: blocked after 7 cycles at 6.4 cm
     clearance; without, 4 collisions). Close up the classifier labels the wall's
     shadowed foot ground: without the earlier viewpoints' tall cues the stop came at
     2.8 cm, or never when tracking held better (a 10-inlier threshold: 4 collision

@@ -61,8 +61,9 @@ class PerceptionFusion:
         self.map_obstacle_pixels: list[int] = []
         self.map_cue: NDArray[np.bool_] | None = None  # the last frame's map cue alone
         self.tall_cue: NDArray[np.bool_] | None = None  # its tall obstacles alone
-        # Tall cues of earlier viewpoints (cue, T_world_body), oldest first, the last one
-        # the current frame's: one place seen from a standstill keeps one entry.
+        # Tall cues of earlier viewpoints (cue, planar body pose x_m, y_m, yaw_rad),
+        # oldest first, the last one the current frame's: one place seen from a
+        # standstill keeps one entry.
         self._tall_seen: list[tuple[NDArray[np.bool_], FloatArray]] = []
 
     def traversable(self, image: NDArray[np.uint8], T_world_body: FloatArray
@@ -94,14 +95,13 @@ class PerceptionFusion:
         """Keep ``cue`` (H, W), seen from ``T_world_body`` (4,4), as the newest tall cue,
         in place of the last one when the robot has not moved since (one viewpoint, one
         entry), with ``tall_memory_frames`` earlier viewpoints before it."""
-        T = np.asarray(T_world_body, dtype=float)
+        pose = planar_from_T(np.asarray(T_world_body, dtype=float))
         if self._tall_seen:
-            T_last = self._tall_seen[-1][1]
-            moved_m = float(np.linalg.norm(T[:2, 3] - T_last[:2, 3]))
-            turned = abs(wrap_angle(planar_from_T(T)[2] - planar_from_T(T_last)[2]))
-            if moved_m < _SAME_VIEW_M and turned < _SAME_VIEW_RAD:
+            last = self._tall_seen[-1][1]
+            moved_m = float(np.hypot(*(pose[:2] - last[:2])))
+            if moved_m < _SAME_VIEW_M and abs(wrap_angle(pose[2] - last[2])) < _SAME_VIEW_RAD:
                 self._tall_seen.pop()
-        self._tall_seen.append((cue, T))
+        self._tall_seen.append((cue, pose))
         del self._tall_seen[: -(self.config.tall_memory_frames + 1)]
 
     def _mark_map_obstacles(self, mask: NDArray[np.bool_], block_px: int,
@@ -140,9 +140,9 @@ class PerceptionFusion:
         cues = []
         if cfg.stop_when_blocked and self.free_ahead_m(step, T_world_body) < one_cycle_m:
             cues.append("mask")
-        for name, on, cue in (("map", cfg.stop_when_map_blocked, self.map_cue),
-                              ("tall", cfg.stop_when_tall_blocked, self.tall_cue)):
-            earlier = self._tall_seen[:-1] if name == "tall" else []
+        for name, on, cue, earlier in (
+                ("map", cfg.stop_when_map_blocked, self.map_cue, []),
+                ("tall", cfg.stop_when_tall_blocked, self.tall_cue, self._tall_seen[:-1])):
             if on and cue is not None and (self.free_ahead_m(step, T_world_body, cue,
                                                              earlier) < one_cycle_m):
                 cues.append(name)
@@ -156,7 +156,7 @@ class PerceptionFusion:
         part of the chosen candidate that was seen free; with ``mask``, the whole chosen
         candidate up to its first pose that ``mask`` alone blocks (checked from the
         estimated body pose ``T_world_body``), or that one of the ``earlier`` masks
-        (mask, T_world_body of its frame) saw blocked where it saw the floor."""
+        (mask, planar body pose of its frame) saw blocked where it saw the floor."""
         plan = self.planner.plan
         if plan is None:
             return 0.0
@@ -167,11 +167,11 @@ class PerceptionFusion:
             w = plan.candidates_world[plan.selection.chosen][near:]
             rel = planar_in_frame(planar_from_T(T_world_body), w)
             hit = self.planner.checker.check(rel, mask) == PoseStatus.BLOCKED
-            for m_then, T_then in earlier or []:
+            for m_then, pose_then in earlier or []:
                 # A block mislabelled ground from near (a wall's shadowed foot) is not
                 # freed by the one frame that sees it so.
-                hit |= self.planner.checker.blocked_in_view(
-                    planar_in_frame(planar_from_T(T_then), w), m_then)
+                hit |= self.planner.checker.blocked_in_view(planar_in_frame(pose_then, w),
+                                                            m_then)
             blocked = np.nonzero(hit)[0]
             if blocked.size:
                 w = w[: blocked[0]]

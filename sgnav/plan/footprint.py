@@ -271,15 +271,9 @@ class FootprintChecker:
               previous: PreviousFrame | None = None) -> NDArray[np.int8]:
         """PoseStatus (...,) of poses (..., 3) (x_m, y_m, yaw_rad in the current body
         frame) against the current frame's traversable mask (H, W) bool."""
-        mask = np.asarray(traversable, dtype=bool)
-        if mask.shape != (self.camera.height, self.camera.width):
-            raise PlanError(f"traversable mask is {mask.shape[1]}x{mask.shape[0]}, the "
-                            f"camera {self.camera.width}x{self.camera.height}")
+        mask = self._checked_mask(traversable)
         xy = self.footprint_points(poses)  # (..., M, 2)
-        uv, ok = self.project_floor(xy)
-        visible = self._in_image(uv, ok)
-        rng = np.hypot(xy[..., 0] - self._cam_xy[0], xy[..., 1] - self._cam_xy[1])
-        visible &= rng <= self.config.max_range_m
+        uv, ok, visible = self._in_view(xy)
         free_visible = self._lookup(mask, uv, visible)
         # Unseen here: the previous frame's verdict where it saw the point; else, in the
         # blind strip, the robot's own floor or the bottom row's; else unknown.
@@ -302,14 +296,27 @@ class FootprintChecker:
         footprint point off the robot's own floor falls on a non-traversable pixel of
         ``traversable`` (H, W). Unseen points count as free: this is the check of an
         earlier frame's mask, whose blind strip the current frame judges."""
-        mask = np.asarray(traversable, dtype=bool)
+        mask = self._checked_mask(traversable)
         xy = self.footprint_points(poses)
+        uv, _, visible = self._in_view(xy)
+        off_robot = xy[..., 0] > self._front_extent
+        return np.any(visible & off_robot & ~self._lookup(mask, uv, visible), axis=-1)
+
+    def _checked_mask(self, traversable: BoolArray) -> BoolArray:
+        mask = np.asarray(traversable, dtype=bool)
+        if mask.shape != (self.camera.height, self.camera.width):
+            raise PlanError(f"traversable mask is {mask.shape[1]}x{mask.shape[0]}, the "
+                            f"camera {self.camera.width}x{self.camera.height}")
+        return mask
+
+    def _in_view(self, xy: FloatArray) -> tuple[FloatArray, BoolArray, BoolArray]:
+        """Pixels and projectable mask of floor points (..., 2) (``project_floor``), and
+        which of them this frame sees: inside the image, within ``max_range_m``."""
         uv, ok = self.project_floor(xy)
         visible = self._in_image(uv, ok)
         visible &= (np.hypot(xy[..., 0] - self._cam_xy[0], xy[..., 1] - self._cam_xy[1])
                     <= self.config.max_range_m)
-        off_robot = xy[..., 0] > self._front_extent
-        return np.any(visible & off_robot & ~self._lookup(mask, uv, visible), axis=-1)
+        return uv, ok, visible
 
     def _forward_of_camera(self, xy: FloatArray) -> FloatArray:
         c, s = np.cos(self._cam_yaw), np.sin(self._cam_yaw)
