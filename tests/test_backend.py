@@ -419,8 +419,8 @@ def test_outlier_limit_grows_with_the_pyramid_level():
 
 
 def test_parallax_is_the_angle_the_observing_cameras_subtend():
-    """A point 1 m ahead seen from cameras 0.1 m apart sideways subtends 2 atan(0.05);
-    a retired point (no observations left) has none."""
+    """A point 1 m ahead seen from cameras 0.1 m apart sideways subtends 2 atan(0.05),
+    and their baseline is 0.1 m; a retired point (no observations left) has neither."""
     sm = Smoother(CAMERA.K, T_BODY_CAM)
     poses = [planar_pose(0.0, 0.05, 0.0), planar_pose(0.0, -0.05, 0.0)]
     for kf, T in enumerate(poses):
@@ -434,9 +434,13 @@ def test_parallax_is_the_angle_the_observing_cameras_subtend():
     sm.add_landmark(0, p, obs)
     sm.add_landmark(1, p, obs)
     sm.update()
-    assert sm.parallax_rad([0, 1]) == pytest.approx([2 * np.arctan(0.05)] * 2, rel=1e-6)
+    parallax, baseline = sm.observation_geometry([0, 1])
+    assert parallax == pytest.approx([2 * np.arctan(0.05)] * 2, rel=1e-6)
+    assert baseline == pytest.approx([0.1, 0.1], abs=1e-6)
     assert sm.merge_landmark(0, 1) == 0  # 1 is retired: it has no observations left
-    assert sm.parallax_rad([0, 1]).tolist() == [pytest.approx(2 * np.arctan(0.05)), 0.0]
+    parallax, baseline = sm.observation_geometry([0, 1])
+    assert parallax.tolist() == [pytest.approx(2 * np.arctan(0.05)), 0.0]
+    assert baseline.tolist() == [pytest.approx(0.1, abs=1e-6), 0.0]
 
 
 def test_an_update_of_two_poses_alone_is_solved():

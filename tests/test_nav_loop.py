@@ -219,6 +219,85 @@ def test_a_tall_obstacle_seen_from_an_earlier_viewpoint_still_stops_the_robot():
     assert cues(replace(config, tall_memory_frames=0), then) == []
 
 
+def test_floor_an_earlier_viewpoint_saw_hidden_behind_an_obstacle_does_not_stop_the_robot():
+    """Of an earlier viewpoint's tall cue only the obstacles' feet count: a box beside the
+    path, seen from 10 cm back and to the left, hides the floor the path now crosses
+    (the boundary rule marks it not traversable); that floor was not seen, so the path
+    stays open. Counting the whole cue (a band taller than the image) stopped it."""
+    import math
+    from dataclasses import replace
+
+    from sgnav.geometry import planar_pose
+    from sgnav.io.gait_files import default_gait
+    from sgnav.navigate import NavSetup
+    from sgnav.navigate.perception import PerceptionFusion
+    from sgnav.plan.planner import PerceptionPlanner
+    from tests.plan_helpers import flat_scene_mask, sim_camera
+
+    camera, T_body_cam = sim_camera()
+    gait = default_gait()
+    setup = NavSetup(camera, T_body_cam, gait, goal_x_m=None)
+    free = np.ones((camera.height, camera.width), dtype=bool)
+    then_pose = np.array([-0.10, 0.10, math.atan2(-0.10, 0.16)])  # looking past the box
+    box = flat_scene_mask([(-0.045, -0.015, 0.05, 0.07)], pose=then_pose)
+    # The boundary rule's reading: per column, free only below the box's foot.
+    then = np.flip(np.logical_and.accumulate(np.flip(box, axis=0), axis=0), axis=0)
+    T_now = planar_pose(0.0, 0.0, 0.0)
+
+    def cues(config):
+        planner = PerceptionPlanner(camera, T_body_cam, gait, None)
+        step = planner.step(None, T_now, 0, traversable=free)
+        fusion = PerceptionFusion(planner, None, setup, config)
+        fusion.remember_tall_cue(then, planar_pose(*then_pose))
+        fusion.remember_tall_cue(free, T_now)
+        fusion.tall_cue = free
+        return fusion.blocking_cues(step, T_now)
+
+    assert cues(NavigateConfig()) == []
+    assert cues(replace(NavigateConfig(), tall_memory_band_px=10_000)) == ["tall"]
+
+
+def test_map_points_from_a_short_baseline_or_seen_alone_mark_nothing():
+    """A cluster of map points 30 cm ahead, 7 cm up, marks the image above its feet when
+    its first and last observing cameras are 3 cm apart; from two keyframes of one
+    standstill (4 mm apart: their small pose error moves the points far) or with the
+    baseline rule's bound above 3 cm it marks nothing, whatever its parallax."""
+    from dataclasses import replace
+
+    from sgnav.io.gait_files import default_gait
+    from sgnav.navigate import NavSetup
+    from sgnav.navigate.perception import PerceptionFusion
+    from sgnav.plan.map_obstacles import MapObstacleConfig
+    from tests.plan_helpers import sim_camera
+
+    camera, T_body_cam = sim_camera()
+    setup = NavSetup(camera, T_body_cam, default_gait(), goal_x_m=None)
+    cluster = np.array([[0.30, y, z] for y in (-0.01, 0.0, 0.01) for z in (0.06, 0.07)])
+
+    class Localizer:
+        def __init__(self, baseline_m):
+            self.baseline = baseline_m
+
+        def local_map(self):
+            return (np.arange(len(cluster)), cluster, np.full(len(cluster), 3))
+
+        def observation_geometry(self, ids):
+            return np.full(len(ids), 0.1), np.full(len(ids), self.baseline)
+
+    def marked(baseline_m, config=None):
+        fusion = PerceptionFusion(None, Localizer(baseline_m), setup,
+                                  config or NavigateConfig())
+        free = np.ones((camera.height, camera.width), dtype=bool)
+        return int(np.sum(~fusion._mark_map_obstacles(free, 40, np.eye(4))))
+
+    assert marked(0.03) > 0
+    assert marked(0.004) == 0
+    wider = replace(NavigateConfig().map_obstacles, min_baseline_m=0.035)
+    assert marked(0.03, replace(NavigateConfig(), map_obstacles=wider)) == 0
+    off = MapObstacleConfig(min_baseline_m=0.0)
+    assert marked(0.004, replace(NavigateConfig(), map_obstacles=off)) == marked(0.03)
+
+
 DEAD_END = """
 name: dead_end
 description: a corridor too narrow to turn in, closed 0.7 m ahead

@@ -16,6 +16,7 @@ from sgnav.plan.segmentation import (
     blocks_to_mask,
     boundary_rule,
     dct_basis,
+    foot_band,
     full_block_dct,
     tall_obstacles_only,
 )
@@ -112,6 +113,27 @@ def test_boundary_rule_per_column_from_the_bottom():
     mask = blocks_to_mask(free, 170, 170, 40)  # edge strips copy their neighbours
     assert mask.shape == (170, 170)
     assert mask[165, 5] and not mask[165, 165] and mask[100, 45] and not mask[0, 0]
+
+
+def test_foot_band_keeps_only_the_rows_above_each_obstacles_foot():
+    """Per column the band starts at the lowest non-traversable pixel and reaches
+    band_px rows up; the hidden rows above it and free columns become traversable."""
+    m = np.ones((10, 4), dtype=bool)
+    m[:6, 0] = False  # a foot at row 5, everything above hidden
+    m[:1, 1] = False  # a foot at the top row
+    m[:9, 3] = False  # a foot at row 8, a floor mark below it does not count here
+    m[3, 3] = True
+    band = foot_band(m, 3)
+    assert band.shape == m.shape
+    assert np.flatnonzero(~band[:, 0]).tolist() == [3, 4, 5]
+    assert np.flatnonzero(~band[:, 1]).tolist() == [0]
+    assert band[:, 2].all()
+    assert np.flatnonzero(~band[:, 3]).tolist() == [6, 7, 8]
+    tall = foot_band(m, 100)  # a band taller than the image: all from the foot up
+    assert np.flatnonzero(~tall[:, 0]).tolist() == list(range(6))
+    assert np.flatnonzero(~tall[:, 3]).tolist() == list(range(9))
+    with pytest.raises(PlanError):
+        foot_band(m, 0)
 
 
 def test_svm_separates_held_out_scenes(scenes, trained):

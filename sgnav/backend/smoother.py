@@ -319,22 +319,25 @@ class Smoother:
         return np.array([len(self._registry.active_projections(i)) for i in ids],
                         dtype=np.int64)
 
-    def parallax_rad(self, ids: list[int]) -> FloatArray:
-        """(N,) the angle (rad) at each landmark between the camera centres of the first
-        and the last keyframe that observe it (active projection factors; 0 if fewer
-        than two): how well its depth is determined."""
-        out = np.zeros(len(ids))
+    def observation_geometry(self, ids: list[int]) -> tuple[FloatArray, FloatArray]:
+        """Per landmark, from the first and the last keyframe that observe it (active
+        projection factors; 0 and 0 if fewer than two): the angle (N,) rad their camera
+        centres subtend at it (how well its depth is determined), and their distance
+        (N,) m, the baseline. Unlike the angle, the baseline does not depend on where
+        the landmark was put: a short one's small pose error moves the point far."""
+        parallax, baseline = np.zeros(len(ids)), np.zeros(len(ids))
         t_bc = self.T_body_cam[:, 3]
         for n, lm in enumerate(ids):
             kfs = [f.kf for f in self._registry.active_projections(lm)]
             p = self._estimate.landmark_position(lm)
             if len(kfs) < 2 or p is None:
                 continue
-            a = (self.pose(min(kfs)) @ t_bc)[:3] - p
-            b = (self.pose(max(kfs)) @ t_bc)[:3] - p
+            c0, c1 = (self.pose(min(kfs)) @ t_bc)[:3], (self.pose(max(kfs)) @ t_bc)[:3]
+            a, b = c0 - p, c1 - p
             c = float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + _PARALLAX_EPS))
-            out[n] = float(np.arccos(np.clip(c, -1.0, 1.0)))
-        return out
+            parallax[n] = float(np.arccos(np.clip(c, -1.0, 1.0)))
+            baseline[n] = float(np.linalg.norm(c1 - c0))
+        return parallax, baseline
 
     def projection_factor_ids(self, kf: int | None = None) -> list[int]:
         """Ids of the active projection factors (of keyframe ``kf`` only, if given)."""

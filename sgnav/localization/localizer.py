@@ -192,9 +192,10 @@ class Localizer:
         return (ids, self._smoother.landmark_positions(ids),
                 self._smoother.observation_counts(ids.tolist()))
 
-    def parallax_rad(self, ids: list[int]) -> FloatArray:
-        """(N,) the widest angle (rad) between the rays of each landmark's observations."""
-        return self._smoother.parallax_rad(ids)
+    def observation_geometry(self, ids: list[int]) -> tuple[FloatArray, FloatArray]:
+        """(parallax (N,) rad, baseline (N,) m) of each landmark's first and last
+        observing cameras (``Smoother.observation_geometry``)."""
+        return self._smoother.observation_geometry(ids)
 
     def keyframe_landmark_ids(self) -> list[tuple[int, NDArray[np.int64]]]:
         """Per keyframe in order: its frame's index and each of its keypoints' landmark

@@ -78,6 +78,7 @@ class NavigateConfig:
     stop_when_tall_blocked: stop rule on the classifier's tall obstacles alone.
     tall_obstacle_rows: block rows a non-ground run needs to count as tall.
     tall_memory_frames: earlier viewpoints whose tall obstacles also block the path.
+    tall_memory_band_px: of an earlier view, the rows (px) from an obstacle's foot up that count.
     min_obstacle_blocks: near-field obstacles narrower than this are dropped (0, 1: off).
     command_mode: how a cycle is commanded (see CommandMode).
     shape_frames_per_cycle: joint-angle frames per cycle in SHAPE mode.
@@ -103,6 +104,7 @@ class NavigateConfig:
     stop_when_tall_blocked: bool = True
     tall_obstacle_rows: int = 3
     tall_memory_frames: int = 2
+    tall_memory_band_px: int = 80
     min_obstacle_blocks: int = 1
     command_mode: CommandMode = CommandMode.GAIT
     shape_frames_per_cycle: int = 24

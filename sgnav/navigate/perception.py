@@ -14,7 +14,7 @@ from sgnav.plan.controller import planar_from_T, planar_in_frame, wrap_angle
 from sgnav.plan.footprint import PoseStatus
 from sgnav.plan.map_obstacles import mark_map_obstacles, obstacle_points, supported
 from sgnav.plan.planner import PerceptionPlanner, StepResult
-from sgnav.plan.segmentation import blocks_to_mask, boundary_rule, tall_obstacles_only
+from sgnav.plan.segmentation import blocks_to_mask, boundary_rule, foot_band, tall_obstacles_only
 
 FloatArray = NDArray[np.float64]
 _SAME_VIEW_M, _SAME_VIEW_RAD = 0.005, 0.02  # closer viewpoints than this are one
@@ -94,14 +94,17 @@ class PerceptionFusion:
     def remember_tall_cue(self, cue: NDArray[np.bool_], T_world_body: FloatArray) -> None:
         """Keep ``cue`` (H, W), seen from ``T_world_body`` (4,4), as the newest tall cue,
         in place of the last one when the robot has not moved since (one viewpoint, one
-        entry), with ``tall_memory_frames`` earlier viewpoints before it."""
+        entry), with ``tall_memory_frames`` earlier viewpoints before it. Only the
+        obstacles' feet are kept (``foot_band``): the floor the boundary rule hid behind
+        an obstacle was not seen, and a later viewpoint beside the obstacle sees it free
+        (hard seed 107 stopped for good beside a box)."""
         pose = planar_from_T(np.asarray(T_world_body, dtype=float))
         if self._tall_seen:
             last = self._tall_seen[-1][1]
             moved_m = float(np.hypot(*(pose[:2] - last[:2])))
             if moved_m < _SAME_VIEW_M and abs(wrap_angle(pose[2] - last[2])) < _SAME_VIEW_RAD:
                 self._tall_seen.pop()
-        self._tall_seen.append((cue, pose))
+        self._tall_seen.append((foot_band(cue, self.config.tall_memory_band_px), pose))
         del self._tall_seen[: -(self.config.tall_memory_frames + 1)]
 
     def _mark_map_obstacles(self, mask: NDArray[np.bool_], block_px: int,
@@ -115,10 +118,11 @@ class PerceptionFusion:
         P = P_est @ T0[:3, :3].T + T0[:3, 3]
         T_wc = T_world_body @ self.setup.T_body_cam
         sel = obstacle_points(P, n_obs, T_wc, cfg)
-        if cfg.min_parallax_rad > 0 and np.any(sel):
+        if (cfg.min_parallax_rad > 0 or cfg.min_baseline_m > 0) and np.any(sel):
             cand = np.nonzero(sel)[0]
-            parallax = self.localizer.parallax_rad([int(ids[i]) for i in cand])
-            sel[cand[parallax < cfg.min_parallax_rad]] = False
+            parallax, baseline = self.localizer.observation_geometry(
+                [int(ids[i]) for i in cand])
+            sel[cand[(parallax < cfg.min_parallax_rad) | (baseline < cfg.min_baseline_m)]] = False
         if cfg.min_neighbours > 0 and np.any(sel):
             cand = np.nonzero(sel)[0]
             sel[cand[~supported(P[cand], cfg.neighbour_radius_m, cfg.min_neighbours)]] = False

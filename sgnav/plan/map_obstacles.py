@@ -49,7 +49,11 @@ class MapObstacleConfig:
     cameras subtend at it (first to last keyframe) must reach this (1 deg): near the
     focus of expansion the forward-moving camera sees a point with almost no parallax,
     its depth, and so its height, is ill-determined, and floor points there came out
-    over 5 cm high on `paper` (the caller applies it, see ``Smoother.parallax_rad``).
+    over 5 cm high on `paper` (the caller applies it, see ``Smoother.observation_geometry``).
+    min_baseline_m: the first and last observing cameras must be this far apart (m; the
+    caller applies it, see ``Smoother.observation_geometry``): two keyframes of one standstill,
+    4 mm apart, put far points 3-17 cm ahead with a parallax that passed at the misplaced
+    point (hard field seed 65); a few mm of relative pose error is a small part of 1.5 cm.
     min_neighbours: other obstacle points a point needs within ``neighbour_radius_m`` to
     count (the caller applies it last, see ``supported``): a solid thing shows several
     corners, a mismatched point stands alone (hard field seed 41: one point 26 cm from
@@ -62,6 +66,7 @@ class MapObstacleConfig:
     min_observations: int = 2
     min_depth_m: float = 0.02
     min_parallax_rad: float = 0.0175
+    min_baseline_m: float = 0.015
     min_neighbours: int = 1
     neighbour_radius_m: float = 0.03
 
@@ -70,8 +75,8 @@ class MapObstacleConfig:
             raise PlanError("map obstacles need 0 < min_height_m < max_height_m")
         if self.max_range_m <= 0 or self.min_depth_m <= 0:
             raise PlanError("map obstacles need a positive max_range_m and min_depth_m")
-        if self.min_parallax_rad < 0:
-            raise PlanError("map obstacles need min_parallax_rad >= 0")
+        if self.min_parallax_rad < 0 or self.min_baseline_m < 0:
+            raise PlanError("map obstacles need min_parallax_rad >= 0 and min_baseline_m >= 0")
         if self.min_neighbours < 0 or self.neighbour_radius_m <= 0:
             raise PlanError("map obstacles need min_neighbours >= 0 and a positive "
                             "neighbour_radius_m")

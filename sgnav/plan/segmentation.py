@@ -162,6 +162,23 @@ def boundary_rule(block_ground: BoolArray) -> BoolArray:
     return np.flip(np.logical_and.accumulate(np.flip(g, axis=0), axis=0), axis=0)
 
 
+def foot_band(traversable: BoolArray, band_px: int) -> BoolArray:
+    """The traversable mask (H, W) reduced to what it saw blocked: per pixel column, only
+    the ``band_px`` rows from the lowest non-traversable pixel up stay non-traversable
+    (the obstacle's foot, seen); everything above it, hidden behind the obstacle by the
+    boundary rule, becomes free, and so does a column with no obstacle."""
+    m = np.asarray(traversable, dtype=bool)
+    if band_px < 1:
+        raise PlanError(f"band_px must be positive, got {band_px}")
+    H = m.shape[0]
+    blocked = ~m[::-1]  # rows counted up from the bottom
+    has = blocked.any(axis=0)
+    foot = H - 1 - np.argmax(blocked, axis=0)  # the lowest blocked row per column
+    rows = np.arange(H)[:, None]
+    band = has & (rows <= foot) & (rows > foot - band_px)
+    return ~band
+
+
 def tall_obstacles_only(block_ground: BoolArray, min_rows: int) -> BoolArray:
     """Block labels (R, C) with the short non-ground runs relabelled ground: per column,
     a vertical run of non-ground blocks stays only when it spans at least ``min_rows``
