@@ -22,7 +22,8 @@ from sgnav.sim.snake import SnakeSim
 from tests import sim_helpers
 
 CYCLES = 2
-EFFECT_KEYS = {"exposure_s", "blur_px", "blur_max_px", "blur_dir_deg", "vignette_corner",
+EFFECT_KEYS = {"exposure_s", "blur_px", "blur_max_px", "blur_dir_deg", "readout_s",
+               "shutter_shift_max_px", "vignette_corner",
                "gain", "gain_target", "read_sigma", "shot_coeff", "jpeg_quality"}
 # Only the effect under test: no noise, (almost) lossless JPEG, no vignetting.
 QUIET = dict(read_sigma=0.0, shot_coeff=0.0, jpeg_quality=100, vignette_corner=1.0)
@@ -88,6 +89,8 @@ def test_truth_records_and_meta_state_the_effects(runs):
         fx = e["camera_effects"]
         assert set(fx) == EFFECT_KEYS
         assert fx["jpeg_quality"] == 60 and fx["exposure_s"] == 0.04
+        assert fx["readout_s"] == 0.03
+        assert fx["shutter_shift_max_px"] == pytest.approx(0.375 * fx["blur_max_px"], abs=1e-3)
         assert 0.3 <= fx["gain"] <= 4.0
     # The head manoeuvre's frames are taken with the body at rest; gait frames are not.
     assert all(e["camera_effects"]["blur_max_px"] == 0.0 for e in hard[:3])
@@ -151,6 +154,46 @@ def test_blur_of_a_stated_camera_turn():
     rx = _grad_energy(out, 0.0) / _grad_energy(cap.image, 0.0)
     ry = _grad_energy(out, 0.5 * math.pi) / _grad_energy(cap.image, 0.5 * math.pi)
     assert rx < 0.5 * ry
+
+
+def _edge_columns(image: np.ndarray, rows: slice) -> float:
+    """Mean column (px, sub-pixel) of the dark-to-bright step of a vertical edge over
+    ``rows``: where a sharp step of the same area would stand."""
+    g = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32)[rows]
+    bright = float(np.median(g[:, -100:]))  # not the max: interpolation overshoots by 1
+    return float(np.mean(g.shape[1] - g.sum(axis=1) / bright))
+
+
+def test_a_rolling_shutter_shears_a_vertical_edge_by_the_readouts_motion():
+    """A camera turning right by theta over the exposure moves the image left by about
+    fx * theta px; read out over five exposures, the bottom rows (read last) show a
+    vertical edge 5 fx theta px further left than the top rows, the middle row in its
+    place; a global shutter (readout 0) leaves the edge straight."""
+    camera, _ = default_camera()
+    h, w = camera.height, camera.width
+    image = np.zeros((h, w, 3), np.uint8)
+    image[:, w // 2:] = 200
+    depth = np.ones((h, w), np.float32)
+    theta = 0.003
+    T_start_end = np.eye(4)
+    T_start_end[:3, :3] = cv2.Rodrigues(np.array([0.0, theta, 0.0]))[0]
+    shift = camera.fx * theta
+    band = 20
+    top, mid, bottom = slice(0, band), slice(h // 2 - band // 2, h // 2 + band // 2), \
+        slice(h - band, h)
+    for readout in (0.0, 0.2):
+        model = HardCameraModel(exposure_s=0.04, readout_s=readout, **QUIET)
+        out, fx = HardCamera(camera, model).apply(image, depth, T_start_end, 0.0,
+                                                 np.random.default_rng(0))
+        shear = _edge_columns(out, top) - _edge_columns(out, bottom)
+        # Rows ``band`` px from either edge are read that much closer to the middle.
+        expected = (readout / 0.04) * shift * (h - band) / (h - 1)
+        assert shear == pytest.approx(expected, abs=1.0)
+        # The blur (ending at the row's read time) leaves the step half a blur left.
+        assert _edge_columns(out, mid) == pytest.approx(w / 2 - shift / 2, abs=0.5)
+        assert fx["shutter_shift_max_px"] == pytest.approx(
+            0.5 * readout / 0.04 * fx["blur_max_px"], rel=1e-3)
+    assert expected > 5.0  # the 0.2 s readout's shear is well beyond the tolerance
 
 
 def _grey_frames(hard: HardCamera, levels: list[int], dt_s: float = 2.5):

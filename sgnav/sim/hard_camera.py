@@ -1,10 +1,11 @@
 """The hard world's head camera, as image effects on the clean render (pure numerics,
-seeded): motion blur along the head's true image motion during the exposure,
+seeded): a rolling shutter and motion blur along the head's true image motion,
 vignetting, an auto-exposure gain that follows the scene's brightness with a lag,
 sensor noise and JPEG compression. Each frame's parameters are returned for its truth
 record.
 
-The pipeline follows the light: the scene is smeared over the exposure (blur), the lens
+The pipeline follows the light: each row is read out at its own time (rolling shutter),
+the scene is smeared over the exposure (blur), the lens
 darkens the corners (vignetting), the sensor adds shot and read noise, the auto-exposure
 gain scales signal and noise, and the encoder compresses (JPEG).
 """
@@ -41,7 +42,10 @@ class HardCameraModel:
     """Strengths of the hard camera's effects.
 
     ``exposure_s``: exposure time (s), ending at the frame's capture instant (the truth
-    pose is the pose at the end of the exposure). ``vignette_corner``: brightness at the
+    pose is the pose at the end of the middle row's exposure). ``readout_s``: the rolling shutter's
+    readout time (s), top row to bottom row; the middle row's exposure ends at the
+    capture instant, the others up to half of it before or after (0: a global shutter).
+    ``vignette_corner``: brightness at the
     image corners relative to the centre (falls off with the squared radius).
     ``ae_target_grey``: the mean grey level (0-255) the auto-exposure aims for;
     ``ae_tau_s``: its first-order time constant (s); ``ae_gain_min``/``ae_gain_max``:
@@ -51,6 +55,7 @@ class HardCameraModel:
     """
 
     exposure_s: float = 0.04
+    readout_s: float = 0.03
     vignette_corner: float = 0.65
     ae_target_grey: float = 110.0
     ae_tau_s: float = 1.5
@@ -87,6 +92,24 @@ def exposure_motion(camera: CameraModel, rays_xy: FloatArray, depth_m: NDArray[n
     uv_end = camera.normalized_to_pixels(camera.distort_normalized(rays_xy))
     motion = np.where(front[:, None], uv_end - uv_start, 0.0)
     return motion.reshape(h, w, 2).astype(np.float32)
+
+
+def rolling_shutter(image: NDArray[np.float32], motion_px: NDArray[np.float32],
+                    readout_over_exposure: float) -> NDArray[np.float32]:
+    """``image`` (H,W,C) float32 (the scene at the capture instant) as a rolling shutter
+    reads it: row v is read ``(v / (H-1) - 1/2) * readout`` after that instant, so it
+    shows each pixel's point where the image motion (H,W,2) px over one exposure,
+    scaled by ``readout_over_exposure``, has carried it by then (the middle row as it
+    is; the motion taken as constant over the readout)."""
+    h, w = image.shape[:2]
+    if readout_over_exposure == 0.0 or h < 2:
+        return image
+    frac = (np.arange(h, dtype=np.float32) / (h - 1) - 0.5) * np.float32(readout_over_exposure)
+    gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    # The point seen at p when row v is read was at p - motion * frac(v) at the capture.
+    return cv2.remap(image, gx - frac[:, None] * motion_px[..., 0],
+                     gy - frac[:, None] * motion_px[..., 1], cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REFLECT_101)
 
 
 def motion_blur(image: NDArray[np.float32], motion_px: NDArray[np.float32]
@@ -150,7 +173,9 @@ class HardCamera:
         motion = exposure_motion(self.camera, self._rays_xy, depth_m, T_start_end)
         lengths = np.linalg.norm(motion, axis=2)
         mean_motion = motion.reshape(-1, 2).mean(axis=0)
-        x = motion_blur(image.astype(np.float32), motion)
+        ratio = m.readout_s / m.exposure_s if m.exposure_s > 0 else 0.0
+        x = rolling_shutter(image.astype(np.float32), motion, ratio)
+        x = motion_blur(x, motion)
         x *= self._vignette[..., None]
         self._gain, target = ae_step(self._gain, float(x.mean()), t_s - self._t_s, m)
         self._t_s = t_s
@@ -162,6 +187,9 @@ class HardCamera:
             "blur_px": round(float(np.median(lengths)), 4),
             "blur_max_px": round(float(lengths.max()), 4),
             "blur_dir_deg": round(math.degrees(math.atan2(mean_motion[1], mean_motion[0])), 3),
+            "readout_s": m.readout_s,
+            # The top and bottom rows' shift against the middle one: half the readout.
+            "shutter_shift_max_px": round(0.5 * ratio * float(lengths.max()), 4),
             "vignette_corner": m.vignette_corner,
             "gain": round(self._gain, 6),
             "gain_target": round(target, 6),
