@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from sgnav.camera import CameraModel
 from sgnav.geometry import se3_inverse
-from sgnav.sim.world import FLOOR, MIP_LEVELS, SKY_BGR, World
+from sgnav.sim.world import FLOOR, LIGHT_DIR, MIP_LEVELS, SKY_BGR, World, lambert_shade
 
 NO_HIT = -1
 # remap's maps must stay below SHRT_MAX rows/cols: gather in rows of this many pixels.
@@ -96,9 +96,11 @@ def undistort_exact(camera: CameraModel, uv: NDArray[np.float64], iterations: in
 
 class Renderer:
     """Renders ``world`` through ``camera``; ``render(T_world_cam)`` gives the image,
-    depth and ground mask. Builds the per-pixel rays once."""
+    depth and ground mask. Builds the per-pixel rays once. ``light_dir`` (3,): another
+    light than the world's (its faces' shades were made for ``LIGHT_DIR``)."""
 
-    def __init__(self, camera: CameraModel, world: World):
+    def __init__(self, camera: CameraModel, world: World,
+                 light_dir: NDArray[np.float64] | None = None):
         self.camera = camera
         self.world = world
         h, w = camera.height, camera.width
@@ -124,7 +126,9 @@ class Renderer:
             "atlas_y": (sf.atlas_xy[:, 1] - 0.5).astype(f32),
             "detail_a": sf.detail_offset_m[:, 0].astype(f32),
             "detail_b": sf.detail_offset_m[:, 1].astype(f32),
-            "shade": sf.shade.astype(f32),
+            "shade": (sf.shade if light_dir is None else sf.shade * (
+                lambert_shade(sf.normal, light_dir) / lambert_shade(sf.normal, LIGHT_DIR))
+            ).astype(f32),
             "gain": (sf.detail_gain / 128.0).astype(f32),
         }
         # Bounds of the undistorted normalized coordinates the image covers.
@@ -257,9 +261,10 @@ class Renderer:
         np.copyto(dn, d_n, where=hit)
 
     # -- appearance ------------------------------------------------------------------
-    def shade(self, geom: RenderGeometry, T_world_cam: NDArray[np.float64]
-              ) -> NDArray[np.uint8]:
-        """The BGR image (H,W,3) uint8 of what ``geom`` sees."""
+    def shade(self, geom: RenderGeometry, T_world_cam: NDArray[np.float64],
+              light: NDArray[np.float32] | None = None) -> NDArray[np.uint8]:
+        """The BGR image (H,W,3) uint8 of what ``geom`` sees; ``light`` (H*W,) multiplies
+        each pixel's shade (shadows, uneven light)."""
         t = self._tables
         # Every pixel is shaded as if it saw a surface (the sky as the floor's corner,
         # at the coarsest level) and the sky is painted over at the end: cheaper than
@@ -302,6 +307,8 @@ class Renderer:
         detail = self._sample_trilinear(self.world.detail, coords, dlod, wrap=True)[:, 0]
         detail *= np.float32(1.0 / len(coords))
         factor = t["shade"][s] * (1.0 + t["gain"][s] * (detail - np.float32(128.0)))
+        if light is not None:
+            factor *= light
         colour *= factor[:, None]
         colour += np.float32(0.5)
         np.clip(colour, 0, 255, out=colour)

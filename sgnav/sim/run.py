@@ -111,8 +111,9 @@ def sim_meta_extra(scenario: Scenario, seed: int, camera_noise: CameraNoise, sim
     (``FieldDraw.to_dict()``: density, clearance, boxes asked for and placed, the
     nearest box's distance to the passage), seed, camera noise and the ``sim``
     object (the run's drawn truth, the head model, the footprint, goal and start). In
-    the hard world also ``world`` ("hard"), ``hard_camera`` and ``hard_robot`` (their
-    models; ``sim.true_gait`` is then the hard robot's per-run draw); a meta.json
+    the hard world also ``world`` ("hard"), ``hard_camera``, ``hard_robot`` and
+    ``hard_scene`` (their models, the scene's with its drawn light; ``sim.true_gait``
+    is then the hard robot's per-run draw); a meta.json
     without ``world`` is of the clean world (kept byte-identical to before the hard one).
     """
     hard: dict[str, object] = {}
@@ -121,6 +122,9 @@ def sim_meta_extra(scenario: Scenario, seed: int, camera_noise: CameraNoise, sim
                 "hard_camera": dataclasses.asdict(sim.hard_camera.model)}
         if sim.hard_robot is not None:
             hard["hard_robot"] = dataclasses.asdict(sim.hard_robot)
+        if sim.lighting is not None:
+            hard["hard_scene"] = {**dataclasses.asdict(sim.lighting.model),
+                                  **sim.lighting.light.to_meta()}
     return {
         "scenario": scenario.name,
         **({} if draw is None else {"field": draw.to_dict()}),
@@ -142,13 +146,15 @@ def sim_meta_extra(scenario: Scenario, seed: int, camera_noise: CameraNoise, sim
 
 
 def effects_field(cap: Capture) -> dict[str, object]:
-    """The truth record's ``camera_effects`` and ``robot`` of a hard-world frame (none
-    in the clean world, whose records stay as they were)."""
+    """The truth record's ``camera_effects``, ``robot`` and ``scene`` of a hard-world
+    frame (none in the clean world, whose records stay as they were)."""
     out: dict[str, object] = {}
     if cap.effects is not None:
         out["camera_effects"] = cap.effects
     if cap.robot is not None:
         out["robot"] = cap.robot
+    if cap.scene is not None:
+        out["scene"] = cap.scene
     return out
 
 

@@ -19,6 +19,7 @@ from sgnav.geometry import planar_pose, se3_inverse
 from sgnav.sim.collision import Footprint, collision
 from sgnav.sim.hard_camera import HardCamera, HardCameraModel, WorldMode
 from sgnav.sim.hard_robot import HardBody, HardRobotModel, draw_hard_gait, head_tilt
+from sgnav.sim.hard_scene import HardSceneModel, SceneLighting, draw_scene_light
 from sgnav.sim.motion import (
     BodyState,
     HeadCamera,
@@ -31,7 +32,7 @@ from sgnav.sim.motion import (
 )
 from sgnav.sim.renderer import Renderer
 from sgnav.sim.rf_noise import CameraNoise, RfNoiseModel, apply_rf_noise
-from sgnav.sim.world import World
+from sgnav.sim.world import FLOOR, World
 from sgnav.unicycle import integrate
 
 FloatArray = NDArray[np.float64]
@@ -42,8 +43,8 @@ class Capture:
     """One frame: time (s), gait cycle, the (possibly corrupted) BGR image (H,W,3)
     uint8, the exact depth (H,W) float32 m and ground mask (H,W) bool of the clean
     render, the true camera and body poses (4,4), whether the radio link wrecked the
-    frame, the hard camera's effect parameters and the hard robot's truth of the cycle
-    and frame (both None in the clean world)."""
+    frame, the hard camera's effect parameters, the hard robot's truth of the cycle
+    and frame and the hard scene's light figures (all None in the clean world)."""
 
     t_s: float
     cycle: int
@@ -55,6 +56,7 @@ class Capture:
     corrupted: bool = False
     effects: dict[str, float | int] | None = None
     robot: dict[str, object] | None = None
+    scene: dict[str, float] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,7 +83,8 @@ class SnakeSim:
                  footprint: Footprint | None = None,
                  world_mode: WorldMode = WorldMode.CLEAN,
                  hard_camera: HardCameraModel | None = None,
-                 hard_robot: HardRobotModel | None = None):
+                 hard_robot: HardRobotModel | None = None,
+                 hard_scene: HardSceneModel | None = None):
         truth = truth or TruthModel()
         streams = np.random.SeedSequence(seed).spawn(5)
         rng_truth, rng_cycle, rng_jitter, rng_init, rng_rf = (
@@ -100,7 +103,17 @@ class SnakeSim:
         else:
             self.body = SnakeBody(gait, self.true_gait, rng_cycle)
         self.head = HeadCamera(truth, gait, T_head_cam, rng_jitter)
-        self.renderer = Renderer(camera, world)
+        self.lighting: SceneLighting | None = None
+        light_dir = None
+        if world_mode is WorldMode.HARD:
+            model = hard_scene or HardSceneModel()
+            sf = world.surfaces  # the floor's rectangle: origin at its (min x, max y)
+            lo = (float(sf.origin[FLOOR, 0]), float(sf.origin[FLOOR, 1] - sf.size_m[FLOOR, 1]))
+            hi = (float(sf.origin[FLOOR, 0] + sf.size_m[FLOOR, 0]), float(sf.origin[FLOOR, 1]))
+            light = draw_scene_light(model, seed, lo, hi)
+            self.lighting = SceneLighting(world.boxes, light, model)
+            light_dir = light.direction
+        self.renderer = Renderer(camera, world, light_dir)
         self.camera_noise = camera_noise
         self.rf_model = rf_model or RfNoiseModel()
         self.footprint = footprint or Footprint(sway_m=truth.head_lateral_m)
@@ -168,7 +181,14 @@ class SnakeSim:
             robot = {**self.body.last, "head_roll_rad": round(roll, 6),
                      "head_pitch_rad": round(pitch, 6)}
         T_world_cam = self.head.T_world_cam(T_world_body, tilted)
-        image, depth, mask = self.renderer.render(T_world_cam)
+        geom = self.renderer.geometry(T_world_cam)
+        light, scene = None, None
+        if self.lighting is not None:
+            light, scene = self.lighting.factor(geom.points_world.reshape(-1, 3),
+                                                geom.ground_mask.reshape(-1), T_world_body,
+                                                geom.origin_world)
+        image, depth, mask = self.renderer.shade(geom, T_world_cam, light), \
+            geom.depth_m, geom.ground_mask
         effects = None
         if self.hard_camera is not None:
             rng = np.random.default_rng(np.random.SeedSequence(
@@ -182,7 +202,7 @@ class SnakeSim:
         if self.camera_noise is CameraNoise.RF:
             image, corrupted = apply_rf_noise(image, self._rng_rf, self.rf_model)
         return Capture(s.t_s, s.cycle, image, depth, mask, T_world_cam, T_world_body,
-                       corrupted, effects, robot)
+                       corrupted, effects, robot, scene)
 
     def _exposure_start(self, T_world_cam: FloatArray, offset: FloatArray | None
                         ) -> FloatArray:

@@ -47,6 +47,15 @@ BOX_DETAIL_GAIN = 0.25
 WALL_DETAIL_GAIN = 0.4
 
 
+def lambert_shade(normals: FloatArray, light_dir: FloatArray) -> FloatArray:
+    """(S,) shade of surfaces with unit ``normals`` (S,3) under the directional light
+    ``light_dir`` (3,) (unit, towards the light): ambient plus diffuse, scaled so that
+    the floor (normal +z) gets 1."""
+    L = np.asarray(light_dir, dtype=float)
+    cos = np.maximum(0.0, np.asarray(normals, dtype=float).reshape(-1, 3) @ L)
+    return AMBIENT + (1.0 - AMBIENT) / float(L[2]) * cos
+
+
 @dataclass(frozen=True)
 class TexelSizes:
     """Metres per texel of each kind of surface."""
@@ -227,7 +236,7 @@ def build_world(scenario: Scenario, texels: TexelSizes = TexelSizes(),
                 pattern = patterns[int(rng_faces.integers(0, len(patterns)))]
                 tex = face_texture(rng_faces, shape, pattern)
             textures.append(tex)
-            shade = AMBIENT + (1.0 - AMBIENT) / float(LIGHT_DIR[2]) * max(0.0, float(n @ LIGHT_DIR))
+            shade = float(lambert_shade(n[None, :], LIGHT_DIR)[0])
             shade *= float(rng_faces.uniform(0.93, 1.05))
             gain = WALL_DETAIL_GAIN if wall else BOX_DETAIL_GAIN
             rows.append((o, u, v, n, sz, tex_m, shade, gain))
