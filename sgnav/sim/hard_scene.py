@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from sgnav.sim.floors import FloorKind
 from sgnav.sim.world import Boxes
 
 FloatArray = NDArray[np.float64]
@@ -57,6 +58,7 @@ class HardSceneModel:
     head_rear_m: float = 0.035
     head_width_m: float = 0.051
     head_height_m: float = 0.055
+    floors: tuple[str, ...] = tuple(k.value for k in FloorKind)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.elevation_min_rad <= self.elevation_max_rad < 0.5 * math.pi:
@@ -65,6 +67,8 @@ class HardSceneModel:
             raise ValueError("shadow_strength must be in [0, 1] and shadow_samples >= 1")
         if self.pools < 0 or self.pool_sigma_m <= 0 or self.base_light <= 0:
             raise ValueError("pools >= 0, pool_sigma_m > 0 and base_light > 0 are needed")
+        if not self.floors or any(f not in {k.value for k in FloorKind} for f in self.floors):
+            raise ValueError(f"floors must name some of {[k.value for k in FloorKind]}")
 
 
 @dataclass(frozen=True)
@@ -105,6 +109,12 @@ def draw_scene_light(model: HardSceneModel, seed: int, lo_xy: tuple[float, float
     y = rng.uniform(lo_xy[1], hi_xy[1], model.pools)
     gain = rng.uniform(model.pool_gain_min, model.pool_gain_max, model.pools)
     return SceneLight(direction, np.column_stack([x, y]).reshape(-1, 2), gain)
+
+
+def draw_floor(model: HardSceneModel, seed: int) -> FloorKind:
+    """The floor material of run ``seed`` (its own stream of the seed, key 7)."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
+    return FloorKind(model.floors[int(rng.integers(0, len(model.floors)))])
 
 
 def light_directions(light: SceneLight, model: HardSceneModel) -> FloatArray:

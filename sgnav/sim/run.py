@@ -39,7 +39,9 @@ from sgnav.io.gait_files import default_gait
 from sgnav.io.runlog import FRAMES_DIR, MASKS_DIR, TRUTH_FILE, RunLogWriter, RunMeta
 from sgnav.sim.collision import Footprint
 from sgnav.sim.field import FieldDraw, realize_field
+from sgnav.sim.floors import FloorKind
 from sgnav.sim.hard_camera import WorldMode
+from sgnav.sim.hard_scene import HardSceneModel, draw_floor
 from sgnav.sim.motion import TruthModel
 from sgnav.sim.rf_noise import CameraNoise
 from sgnav.sim.scenario import FieldDensity, Scenario, load_scenario
@@ -99,8 +101,11 @@ def build_sim(scenario: Scenario, seed: int, gait: GaitMap, truth: TruthModel,
                        f"({scenario.name} has none)")
     footprint = Footprint(sway_m=truth.head_lateral_m)
     scenario, draw = realize_field(scenario, gait, seed, density, footprint)
-    sim = SnakeSim(build_world(scenario), camera, T_head_cam, gait, seed=seed, truth=truth,
-                   camera_noise=camera_noise, world_mode=world_mode, footprint=footprint)
+    floor = (draw_floor(HardSceneModel(), seed) if world_mode is WorldMode.HARD
+             else FloorKind.CARPET)
+    sim = SnakeSim(build_world(scenario, floor=floor), camera, T_head_cam, gait, seed=seed,
+                   truth=truth, camera_noise=camera_noise, world_mode=world_mode,
+                   footprint=footprint)
     return scenario, sim, draw
 
 
@@ -124,7 +129,8 @@ def sim_meta_extra(scenario: Scenario, seed: int, camera_noise: CameraNoise, sim
             hard["hard_robot"] = dataclasses.asdict(sim.hard_robot)
         if sim.lighting is not None:
             hard["hard_scene"] = {**dataclasses.asdict(sim.lighting.model),
-                                  **sim.lighting.light.to_meta()}
+                                  **sim.lighting.light.to_meta(),
+                                  "floor": sim.world.floor.value}
     return {
         "scenario": scenario.name,
         **({} if draw is None else {"field": draw.to_dict()}),

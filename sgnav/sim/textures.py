@@ -29,7 +29,7 @@ class FacePattern(Enum):
     MOSAIC = "mosaic"
 
 
-def _noise(rng: np.random.Generator, shape: tuple[int, int], cell_texels: float
+def value_noise(rng: np.random.Generator, shape: tuple[int, int], cell_texels: float
            ) -> NDArray[np.float32]:
     """Smooth value noise in [-1, 1]-ish, feature size ``cell_texels`` (texels)."""
     h, w = shape
@@ -41,15 +41,15 @@ def _noise(rng: np.random.Generator, shape: tuple[int, int], cell_texels: float
     return big[:h, :w]
 
 
-def _fbm(rng: np.random.Generator, shape: tuple[int, int], cells: tuple[float, ...],
+def fbm(rng: np.random.Generator, shape: tuple[int, int], cells: tuple[float, ...],
          weights: tuple[float, ...]) -> NDArray[np.float32]:
     out = np.zeros(shape, np.float32)
     for c, wgt in zip(cells, weights, strict=True):
-        out += wgt * _noise(rng, shape, c)
+        out += wgt * value_noise(rng, shape, c)
     return out
 
 
-def _to_u8(img: NDArray[np.float32]) -> UInt8Image:
+def to_u8(img: NDArray[np.float32]) -> UInt8Image:
     return np.clip(img, 0.0, 255.0).astype(np.uint8)
 
 
@@ -65,11 +65,11 @@ def carpet(rng: np.random.Generator, shape: tuple[int, int], texel_m: float) -> 
                         [90, 80, 110]], np.float32)
     i, j = rng.choice(len(palette), size=2, replace=False)
     c1, c2 = palette[i], palette[j] * 1.25
-    mix = np.clip(0.5 + 0.6 * _fbm(rng, shape, (300 * mm, 50 * mm), (0.7, 0.5)), 0, 1)
+    mix = np.clip(0.5 + 0.6 * fbm(rng, shape, (300 * mm, 50 * mm), (0.7, 0.5)), 0, 1)
     img = c1[None, None, :] * (1 - mix[..., None]) + c2[None, None, :] * mix[..., None]
-    bright = 1.0 + _fbm(rng, shape, (120 * mm, 12 * mm), (0.12, 0.10))
+    bright = 1.0 + fbm(rng, shape, (120 * mm, 12 * mm), (0.12, 0.10))
     # Pile: band-passed noise at the tuft scale, squashed into blobs.
-    tuft = _noise(rng, shape, 3.5 * mm) - 0.6 * _noise(rng, shape, 9 * mm)
+    tuft = value_noise(rng, shape, 3.5 * mm) - 0.6 * value_noise(rng, shape, 9 * mm)
     tuft = np.tanh(2.5 * tuft)
     # Fibres: white noise smeared along a direction that wanders slowly.
     fib = rng.normal(0.0, 1.0, size=shape).astype(np.float32)
@@ -84,7 +84,7 @@ def carpet(rng: np.random.Generator, shape: tuple[int, int], texel_m: float) -> 
     xs = rng.integers(0, w, n_specks)
     rs = rng.uniform(0.6 * mm, 2.0 * mm, n_specks)
     light = rng.random(n_specks) < 0.5
-    img8 = _to_u8(img)
+    img8 = to_u8(img)
     for y, x, r, lt in zip(ys, xs, rs, light, strict=True):
         col = (215, 215, 205) if lt else (25, 25, 30)
         cv2.circle(img8, (int(x), int(y)), max(1, int(round(r))), col, -1, cv2.LINE_AA)
@@ -180,9 +180,9 @@ def face_texture(rng: np.random.Generator, shape: tuple[int, int], pattern: Face
     img[:] = base
     if pattern is FacePattern.CAMO:
         for _ in range(3):
-            blob = _noise(rng, shape, rng.uniform(0.05, 0.15) * min(h, w) + 3)
+            blob = value_noise(rng, shape, rng.uniform(0.05, 0.15) * min(h, w) + 3)
             img[blob > rng.uniform(0.0, 0.3)] = _random_colour(rng)
-        out = _to_u8(img)
+        out = to_u8(img)
         _draw_labels(rng, out, int(rng.integers(0, 3)))
     elif pattern is FacePattern.STRIPES:
         period = rng.uniform(0.06, 0.2) * min(h, w) + 4
@@ -190,11 +190,11 @@ def face_texture(rng: np.random.Generator, shape: tuple[int, int], pattern: Face
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
         phase = (np.cos(angle) * xx + np.sin(angle) * yy) / period
         img[(phase % 1.0) < 0.45] = _random_colour(rng)
-        out = _to_u8(img)
+        out = to_u8(img)
         _draw_labels(rng, out, int(rng.integers(3, 8)))
         _draw_print(rng, out[: h // 2 + 1, : w // 2 + 1])
     elif pattern is FacePattern.MOSAIC:
-        out = _to_u8(img)
+        out = to_u8(img)
         y = 0
         while y < h:
             rh = int(rng.uniform(0.08, 0.25) * h) + 3
@@ -206,11 +206,11 @@ def face_texture(rng: np.random.Generator, shape: tuple[int, int], pattern: Face
             y += rh
         _draw_labels(rng, out, int(rng.integers(1, 4)))
     else:
-        out = _to_u8(img)
+        out = to_u8(img)
         _draw_print(rng, out)
     _scatter_small(rng, out, density=1.0 / 500.0)
-    grain = 1.0 + 0.06 * _noise(rng, shape, 2.0) + 0.05 * _noise(rng, shape, 12.0)
-    return _to_u8(out.astype(np.float32) * grain[..., None])
+    grain = 1.0 + 0.06 * value_noise(rng, shape, 2.0) + 0.05 * value_noise(rng, shape, 12.0)
+    return to_u8(out.astype(np.float32) * grain[..., None])
 
 
 def _scatter_small(rng: np.random.Generator, img: UInt8Image, density: float) -> None:
@@ -241,9 +241,9 @@ def wall_texture(rng: np.random.Generator, shape: tuple[int, int], texel_m: floa
     h, w = shape
     mm = 1e-3 / texel_m
     base = np.array([rng.uniform(150, 215)] * 3, np.float32) + rng.uniform(-25, 25, 3)
-    paint = 1.0 + _fbm(rng, shape, (250 * mm, 40 * mm, 6 * mm), (0.08, 0.06, 0.05))
+    paint = 1.0 + fbm(rng, shape, (250 * mm, 40 * mm, 6 * mm), (0.08, 0.06, 0.05))
     img = base[None, None, :] * paint[..., None]
-    out = _to_u8(img)
+    out = to_u8(img)
     # Wallpaper: a jittered grid of small motifs, each its own shape, size and shade of
     # a second colour (identical motifs would make features ambiguous).
     pitch = rng.uniform(25, 50) * mm
@@ -275,7 +275,7 @@ def wall_texture(rng: np.random.Generator, shape: tuple[int, int], texel_m: floa
             cv2.fillPoly(out, [pts], col, cv2.LINE_AA)
     _scatter_small(rng, out, density=1.0 / 1200.0)
     skirting = max(2, int(round(40 * mm)))
-    out[h - skirting:] = _to_u8(out[h - skirting:].astype(np.float32) * 0.45)
+    out[h - skirting:] = to_u8(out[h - skirting:].astype(np.float32) * 0.45)
     x = int(rng.integers(0, int(150 * mm) + 1))
     while x < w:
         pw = int(rng.uniform(120, 320) * mm)
@@ -316,7 +316,7 @@ def detail_texture(rng: np.random.Generator, size: int, texel_m: float) -> UInt8
         out += weight * layer / max(float(layer.std()), 1e-9)
     out = np.tanh(0.6 * out)  # squash into tufts with edges
     img = 128.0 + 70.0 * out / max(float(np.abs(out).max()), 1e-6)
-    img8 = _to_u8(img)
+    img8 = to_u8(img)
     n_specks = int(size * size / (30 * mm * mm))
     for _ in range(n_specks):
         x, y = int(rng.integers(0, size)), int(rng.integers(0, size))

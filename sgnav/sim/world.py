@@ -16,11 +16,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from sgnav.sim.floors import FLOOR_DETAIL_GAINS, FloorKind, floor_texture
 from sgnav.sim.scenario import BoxSpec, Scenario
 from sgnav.sim.textures import (
     FacePattern,
     add_floor_mark,
-    carpet,
     detail_texture,
     face_texture,
     wall_texture,
@@ -42,7 +42,6 @@ SKY_BGR = np.array([205.0, 195.0, 185.0], np.float32)
 # The tiled detail texture: texels per side, and how strongly it modulates each kind of
 # surface (fraction of the colour at full contrast).
 DETAIL_SIZE = 1024
-FLOOR_DETAIL_GAIN = 0.52
 BOX_DETAIL_GAIN = 0.25
 WALL_DETAIL_GAIN = 0.4
 
@@ -123,17 +122,18 @@ class Surfaces:
 
 @dataclass(frozen=True, eq=False)
 class World:
-    """Geometry and appearance. ``floor_origin_xy``/``floor_size_m``: the carpet's
-    textured rectangle (the floor plane itself is unbounded; outside it the carpet's
+    """Geometry and appearance. ``floor_origin_xy``/``floor_size_m``: the floor's
+    textured rectangle (the floor plane itself is unbounded; outside it the floor's
     edge texel repeats). ``atlas``: mip levels, level l at 1/2**l resolution, BGR.
     ``detail``: mip levels of the tileable grey detail texture, ``detail_texel_m``
-    metres per texel at level 0."""
+    metres per texel at level 0. ``floor``: the floor's material."""
 
     boxes: Boxes
     surfaces: Surfaces
     atlas: tuple[NDArray[np.uint8], ...]
     detail: tuple[NDArray[np.uint8], ...]
     detail_texel_m: float
+    floor: FloorKind = FloorKind.CARPET
 
 
 def _box_faces(center_xy: FloatArray, yaw: float, half_xy: FloatArray, height: float
@@ -192,15 +192,16 @@ def _atlas(textures: list[NDArray[np.uint8]]
 
 
 def build_world(scenario: Scenario, texels: TexelSizes = TexelSizes(),
-                texture_seed: int | None = None) -> World:
+                texture_seed: int | None = None, floor: FloorKind = FloorKind.CARPET
+                ) -> World:
     """The world of a (realised) scenario, with textures drawn from ``texture_seed``
-    (default: the scenario's ``texture_seed``)."""
+    (default: the scenario's ``texture_seed``) and a floor of ``floor``'s material."""
     seed = scenario.texture_seed if texture_seed is None else texture_seed
     rng_floor, rng_faces, rng_detail = (np.random.default_rng(s)
                                         for s in np.random.SeedSequence(seed).spawn(3))
     boxes = boxes_from_specs(scenario.boxes, tuple(w.as_box() for w in scenario.walls))
 
-    # The carpet covers every box and wall and the start's surroundings.
+    # The floor's texture covers every box and wall and the start's surroundings.
     pts = [np.array([[scenario.start.x_m - 0.3, scenario.start.y_m - 0.3],
                      [scenario.start.x_m + 0.3, scenario.start.y_m + 0.3]])]
     pts += [boxes.corners_world(b)[:4, :2] for b in range(len(boxes))]
@@ -213,7 +214,7 @@ def build_world(scenario: Scenario, texels: TexelSizes = TexelSizes(),
     textures: list[NDArray[np.uint8]] = []
     rows: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray, tuple[float, float],
                      float, float, float]] = []
-    floor_img = carpet(rng_floor, floor_shape, texels.floor_m)
+    floor_img = floor_texture(rng_floor, floor_shape, texels.floor_m, floor)
     for mark in scenario.floor_marks:
         col = (mark.x_m - lo[0]) / texels.floor_m - 0.5
         row = (hi[1] - mark.y_m) / texels.floor_m - 0.5
@@ -221,7 +222,8 @@ def build_world(scenario: Scenario, texels: TexelSizes = TexelSizes(),
     textures.append(floor_img)
     ez = np.array([0.0, 0.0, 1.0])
     rows.append((np.array([lo[0], hi[1], 0.0]), np.array([1.0, 0, 0]), np.array([0, -1.0, 0]),
-                 ez, (float(size[0]), float(size[1])), texels.floor_m, 1.0, FLOOR_DETAIL_GAIN))
+                 ez, (float(size[0]), float(size[1])), texels.floor_m, 1.0,
+                 FLOOR_DETAIL_GAINS[floor]))
     patterns = list(FacePattern)
     for b in range(len(boxes)):
         faces = _box_faces(boxes.center_xy[b], float(boxes.yaw_rad[b]), boxes.half_xy[b],
@@ -259,7 +261,7 @@ def build_world(scenario: Scenario, texels: TexelSizes = TexelSizes(),
     detail = [detail_texture(rng_detail, DETAIL_SIZE, texels.detail_m)]
     while detail[-1].shape[0] > 8:
         detail.append(_pyr_down_wrap(detail[-1]))
-    return World(boxes, surfaces, tuple(levels), tuple(detail), texels.detail_m)
+    return World(boxes, surfaces, tuple(levels), tuple(detail), texels.detail_m, floor)
 
 
 def _pyr_down_wrap(img: NDArray[np.uint8]) -> NDArray[np.uint8]:
