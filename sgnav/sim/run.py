@@ -101,11 +101,12 @@ def build_sim(scenario: Scenario, seed: int, gait: GaitMap, truth: TruthModel,
                        f"({scenario.name} has none)")
     footprint = Footprint(sway_m=truth.head_lateral_m)
     scenario, draw = realize_field(scenario, gait, seed, density, footprint)
-    floor = (draw_floor(HardSceneModel(), seed) if world_mode is WorldMode.HARD
-             else FloorKind.CARPET)
+    # One scene model for the floor drawn here and the light the simulator draws.
+    scene = HardSceneModel()
+    floor = draw_floor(scene, seed) if world_mode is WorldMode.HARD else FloorKind.CARPET
     sim = SnakeSim(build_world(scenario, floor=floor), camera, T_head_cam, gait, seed=seed,
                    truth=truth, camera_noise=camera_noise, world_mode=world_mode,
-                   footprint=footprint)
+                   footprint=footprint, hard_scene=scene)
     return scenario, sim, draw
 
 

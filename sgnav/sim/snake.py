@@ -187,8 +187,8 @@ class SnakeSim:
             light, scene = self.lighting.factor(geom.points_world.reshape(-1, 3),
                                                 geom.ground_mask.reshape(-1), T_world_body,
                                                 geom.origin_world)
-        image, depth, mask = self.renderer.shade(geom, T_world_cam, light), \
-            geom.depth_m, geom.ground_mask
+        image = self.renderer.shade(geom, T_world_cam, light)
+        depth, mask = geom.depth_m, geom.ground_mask
         effects = None
         if self.hard_camera is not None:
             rng = np.random.default_rng(np.random.SeedSequence(

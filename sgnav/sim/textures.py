@@ -30,7 +30,7 @@ class FacePattern(Enum):
 
 
 def value_noise(rng: np.random.Generator, shape: tuple[int, int], cell_texels: float
-           ) -> NDArray[np.float32]:
+                ) -> NDArray[np.float32]:
     """Smooth value noise in [-1, 1]-ish, feature size ``cell_texels`` (texels)."""
     h, w = shape
     gh = max(2, int(np.ceil(h / cell_texels)) + 2)
@@ -42,7 +42,7 @@ def value_noise(rng: np.random.Generator, shape: tuple[int, int], cell_texels: f
 
 
 def fbm(rng: np.random.Generator, shape: tuple[int, int], cells: tuple[float, ...],
-         weights: tuple[float, ...]) -> NDArray[np.float32]:
+        weights: tuple[float, ...]) -> NDArray[np.float32]:
     out = np.zeros(shape, np.float32)
     for c, wgt in zip(cells, weights, strict=True):
         out += wgt * value_noise(rng, shape, c)
