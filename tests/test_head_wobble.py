@@ -1,6 +1,6 @@
 """A head that rolls and pitches beyond its gait map: the known manoeuvre's rotation
-corrected from the images (its translation and pan kept), the tracker's measured tilt
-spread, and the motion prior's slip allowance."""
+corrected from the images (its pan kept, its translation moved with the tilt), the
+tracker's measured tilt spread, and the motion prior's slip allowance."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from sgnav.frontend.motion_prior import (
 from sgnav.frontend.triangulation import project
 from sgnav.frontend.two_view import rotation_for_translation
 from sgnav.geometry import planar_pose, rot_y, rotation_angle, so3_exp, so3_log
+from sgnav.localization.initializers import tilted_about
 
 K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 
@@ -60,6 +61,30 @@ def test_the_images_correct_roll_and_pitch_but_leave_the_pan():
     err = so3_log(R.T @ panned)
     assert abs(err[1]) == pytest.approx(np.deg2rad(1.0), abs=np.deg2rad(0.1))
     assert np.hypot(err[0], err[2]) < np.deg2rad(0.1)
+
+
+def test_a_tilt_about_the_floor_contact_moves_the_camera_with_it():
+    # A level camera 45 mm above and 20 mm ahead of the head's floor contact (camera y
+    # is down, z ahead), stepping sideways; the head rolls 3 deg and pitches 1 deg about
+    # that contact, which carries the camera 2.4 mm further than the commanded step.
+    pivot_b = np.array([0.0, 0.045, -0.02])
+    T_known = np.eye(4)
+    T_known[:3, 3] = [-0.034, 0.0, 0.0]
+    tilt = so3_exp(np.deg2rad([1.0, 0.0, 3.0]))
+    T_true = T_known.copy()
+    T_true[:3, :3] = tilt
+    T_true[:3, 3] = T_known[:3, 3] + pivot_b - tilt @ pivot_b
+    assert np.linalg.norm(T_true[:3, 3] - T_known[:3, 3]) > 0.002
+    uv_a, uv_b = _views(T_true[:3, :3], T_true[:3, 3])
+    axes = np.eye(3)[:, [0, 2]]
+    R, _ = rotation_for_translation(K, uv_a, uv_b, T_known, axes, 0.5, 50)
+    T = tilted_about(T_known, R, pivot_b)
+    R, _ = rotation_for_translation(K, uv_a, uv_b, T, axes, 0.5, 50)
+    T = tilted_about(T_known, R, pivot_b)
+    assert np.linalg.norm(T[:3, 3] - T_true[:3, 3]) < 2e-4
+    assert rotation_angle(T[:3, :3].T @ tilt) < np.deg2rad(0.1)
+    # the pivot stays where the known motion puts it
+    assert np.allclose(T[:3, :3] @ pivot_b + T[:3, 3], pivot_b + T_known[:3, 3])
 
 
 def test_too_few_matches_or_no_translation_give_none():

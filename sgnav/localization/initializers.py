@@ -99,8 +99,9 @@ class KnownMotionInitializer:
         """The manoeuvre's camera motion ``T_a_b`` (4,4) and its rotation sigma (rad): as
         stated, or, when the images put the rotation more than
         ``known_rotation_check_sigmas`` of its sigma away (a head that rolls and pitches
-        beyond its gait map), the images' rotation with the known translation, its sigma
-        widened to the disagreement. Its epipolar gate would refuse the true matches."""
+        beyond its gait map), the images' rotation, the translation moved with the tilt
+        about the head's floor contact, the rotation's sigma widened to the
+        disagreement. Its epipolar gate would refuse the true matches."""
         cfg, rig = self._config.initialization, self._rig
         if cfg.known_rotation_check_sigmas <= 0:
             return im.T_a_b, im.sigma_rot_rad
@@ -124,9 +125,27 @@ class KnownMotionInitializer:
         log.info("init frame %d: the images turn the known motion by %.2f deg (%d inliers)",
                  im.frame_b, np.degrees(off), inliers)
         self._state.init_rotation_corrections += 1
-        T_a_b = im.T_a_b.copy()
-        T_a_b[:3, :3] = R_a_b
+        # The head tilts about its floor contact (the body origin), not about the
+        # camera: the camera moves with the tilt, by the camera's height times its angle
+        # (2 mm of a 34 mm step for 3 deg of roll, 6 % of the map's scale).
+        pivot_cam = rig.T_cam_body[:3, 3]
+        T_a_b = tilted_about(im.T_a_b, R_a_b, pivot_cam)
+        refit = rotation_for_translation(rig.K, feats_a.uv_ideal[qa], feats_b.uv_ideal[qb],
+                                         T_a_b, axes_cam, sigma_px, cfg.two_view.min_inliers)
+        if refit is not None:  # the rotation again, for the moved translation's epipoles
+            T_a_b = tilted_about(im.T_a_b, refit[0], pivot_cam)
         return T_a_b, max(im.sigma_rot_rad, off)
+
+
+def tilted_about(T_a_b: FloatArray, R_a_b: FloatArray, pivot_b: FloatArray) -> FloatArray:
+    """The motion ``T_a_b`` (4,4; camera b in camera a) with camera b's rotation ``R_a_b``
+    (3,3) instead, camera b turned about the point ``pivot_b`` (3,; in camera b's frame,
+    m) rather than about its own centre: the pivot stays where ``T_a_b`` puts it."""
+    R0, t0 = T_a_b[:3, :3], T_a_b[:3, 3]
+    out = np.eye(4)
+    out[:3, :3] = R_a_b
+    out[:3, 3] = t0 + R0 @ pivot_b - R_a_b @ pivot_b
+    return out
 
 
 class OdometryInitializer:
