@@ -11,6 +11,8 @@ import sys
 import numpy as np
 import pytest
 
+from sgnav.backend.odometry import OdometryNoise
+from sgnav.backend.smoother import FactorKind, Smoother
 from sgnav.frontend.motion_prior import (
     PriorConfig,
     consistent_with_prediction,
@@ -19,9 +21,12 @@ from sgnav.frontend.motion_prior import (
 )
 from sgnav.frontend.triangulation import project
 from sgnav.frontend.two_view import rotation_for_translation
-from sgnav.geometry import planar_pose, rot_y, rotation_angle, so3_exp, so3_log
+from sgnav.geometry import planar_pose, rot_x, rot_y, rotation_angle, so3_exp, so3_log
 from sgnav.localization.initializers import tilted_about
+from sgnav.localization.localizer import Localizer
+from tests.core_synthetic import CAMERA, T_BODY_CAM, make_run
 
+NOISE = OdometryNoise(speed_std_mps=0.0008, yaw_rate_std_rps=0.0015, speed_frac_std=0.02)
 K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 
 
@@ -85,6 +90,31 @@ def test_a_tilt_about_the_floor_contact_moves_the_camera_with_it():
     assert rotation_angle(T[:3, :3].T @ tilt) < np.deg2rad(0.1)
     # the pivot stays where the known motion puts it
     assert np.allclose(T[:3, :3] @ pivot_b + T[:3, 3], pivot_b + T_known[:3, 3])
+
+
+def test_a_manoeuvre_whose_head_rolls_keeps_the_map_metric():
+    """The head rolls 3 deg about its floor contact during the known sideways step: the
+    images correct the roll, the camera moves with it (2.4 mm further than commanded),
+    the map stays metric, and the pan keeps the stated sigma."""
+    run = make_run(3, seed=5)
+    roll = np.eye(4)
+    roll[:3, :3] = rot_x(np.deg2rad(3.0))
+    run.T_world_body[1] = run.T_world_body[1] @ roll
+    sm = Smoother(CAMERA.K, T_BODY_CAM)
+    loc = Localizer(CAMERA, T_BODY_CAM, NOISE, smoother=sm)
+    rng = np.random.default_rng(0)
+    for i in range(2):
+        loc.process(run.inputs[i], run.features(i, rng, pixel_sigma=0.3))
+    assert loc.stats().init_rotation_corrections == 1
+    c_true = (run.T_world_body[1] @ T_BODY_CAM)[:3, 3]
+    c_known = (run.T_world_body[1] @ np.linalg.inv(roll) @ T_BODY_CAM)[:3, 3]
+    assert np.linalg.norm(c_true - c_known) > 0.002
+    c_est = (sm.pose(1) @ T_BODY_CAM)[:3, 3]
+    assert np.linalg.norm(c_est - c_true) < 5e-4
+    (between,) = sm.factors(FactorKind.BETWEEN)
+    sigmas = between.noiseModel().sigmas()
+    assert sigmas[0] == pytest.approx(sigmas[1]) and sigmas[0] > np.deg2rad(2.0)
+    assert sigmas[2] == pytest.approx(run.inputs[1].init_motions[0].sigma_rot_rad)
 
 
 def test_too_few_matches_or_no_translation_give_none():

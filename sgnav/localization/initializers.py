@@ -66,14 +66,17 @@ class KnownMotionInitializer:
         if kf_a is None:
             raise LocalizationError(f"init_motion refers to frame {im.frame_a}, not a keyframe")
         T_a = sm.pose(kf_a)
-        T_a_b, sigma_rot = self._checked_rotation(mapper.keyframes[kf_a].features, feats, im)
+        T_a_b, sigma_tilt = self._checked_rotation(mapper.keyframes[kf_a].features, feats, im)
         T_ab_body = rig.T_body_cam @ T_a_b @ rig.T_cam_body
         T_b = T_a @ T_ab_body
         kf_b = mapper.new_keyframe(inp.index, feats, T_b, True)
         st.initialized = True
         st.init_model = "known_motion"
         mapper.kf_of_frame[inp.index] = kf_b
-        cov = np.diag([sigma_rot**2] * 3 + [im.sigma_trans_m**2] * 3)
+        # Roll and pitch as uncertain as the images' correction of them; the pan as
+        # stated, since the images cannot give it (a free pan set the map's scale).
+        cov = np.diag([sigma_tilt**2] * 2 + [im.sigma_rot_rad**2]
+                      + [im.sigma_trans_m**2] * 3)
         sm.add_between(kf_a, kf_b, T_ab_body, cov)
         created = mapper.triangulate_pair(mapper.keyframes[kf_a], T_a, mapper.keyframes[kf_b],
                                           T_b, known_pose=True)
@@ -96,11 +99,11 @@ class KnownMotionInitializer:
 
     def _checked_rotation(self, feats_a: Features, feats_b: Features, im: InitMotion
                           ) -> tuple[FloatArray, float]:
-        """The manoeuvre's camera motion ``T_a_b`` (4,4) and its rotation sigma (rad): as
-        stated, or, when the images put the rotation more than
+        """The manoeuvre's camera motion ``T_a_b`` (4,4) and its roll and pitch sigma
+        (rad): as stated, or, when the images put the rotation more than
         ``known_rotation_check_sigmas`` of its sigma away (a head that rolls and pitches
         beyond its gait map), the images' rotation, the translation moved with the tilt
-        about the head's floor contact, the rotation's sigma widened to the
+        about the head's floor contact, the roll and pitch sigma widened to the
         disagreement. Its epipolar gate would refuse the true matches."""
         cfg, rig = self._config.initialization, self._rig
         if cfg.known_rotation_check_sigmas <= 0:
