@@ -148,4 +148,6 @@ def test_the_light_is_stated_in_meta_and_each_frame(tmp_path):
     truths = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
     truths = [e for e in truths if e["kind"] == "truth"]
     assert truths and all(set(e["scene"]) == {"shadow_floor_fraction", "light_min",
-                                              "light_max"} for e in truths)
+                                              "light_max", "dark_fraction",
+                                              "glare_fraction", "glare_max"} for e in truths)
+    assert {"dark_boxes", "dark_albedo", "glossy_boxes", "finish"} <= set(scene)

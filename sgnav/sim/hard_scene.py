@@ -13,11 +13,12 @@ stands in the room: ``base_light`` between them, more under them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
+from sgnav.sim.box_finish import FinishModel
 from sgnav.sim.floors import FloorKind
 from sgnav.sim.world import Boxes
 
@@ -41,7 +42,8 @@ class HardSceneModel:
     pool_gain_max: a pool's added light at its centre. base_light: the light between
     pools (1: the clean world's). head_length_m, head_width_m, head_height_m: the head
     as a shadow caster, a box from ``head_rear_m`` behind to ``head_length_m -
-    head_rear_m`` ahead of the body origin.
+    head_rear_m`` ahead of the body origin. floors: the materials a run's floor is
+    drawn from. finish: the boxes' dark and glossy finishes.
     """
 
     elevation_min_rad: float = math.radians(35.0)
@@ -59,6 +61,7 @@ class HardSceneModel:
     head_width_m: float = 0.051
     head_height_m: float = 0.055
     floors: tuple[str, ...] = tuple(k.value for k in FloorKind)
+    finish: FinishModel = field(default_factory=FinishModel)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.elevation_min_rad <= self.elevation_max_rad < 0.5 * math.pi:

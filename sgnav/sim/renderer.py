@@ -262,9 +262,11 @@ class Renderer:
 
     # -- appearance ------------------------------------------------------------------
     def shade(self, geom: RenderGeometry, T_world_cam: NDArray[np.float64],
-              light: NDArray[np.float32] | None = None) -> NDArray[np.uint8]:
+              light: NDArray[np.float32] | None = None,
+              glare: NDArray[np.float32] | None = None) -> NDArray[np.uint8]:
         """The BGR image (H,W,3) uint8 of what ``geom`` sees; ``light`` (H*W,) multiplies
-        each pixel's shade (shadows, uneven light)."""
+        each pixel's shade (shadows, uneven light, dark finishes), ``glare`` (H*W,) grey
+        levels are added to it (glossy highlights, white)."""
         t = self._tables
         # Every pixel is shaded as if it saw a surface (the sky as the floor's corner,
         # at the coarsest level) and the sky is painted over at the end: cheaper than
@@ -310,6 +312,8 @@ class Renderer:
         if light is not None:
             factor *= light
         colour *= factor[:, None]
+        if glare is not None:
+            colour += glare[:, None]
         colour += np.float32(0.5)
         np.clip(colour, 0, 255, out=colour)
         image = colour.astype(np.uint8)

@@ -131,7 +131,9 @@ def sim_meta_extra(scenario: Scenario, seed: int, camera_noise: CameraNoise, sim
         if sim.lighting is not None:
             hard["hard_scene"] = {**dataclasses.asdict(sim.lighting.model),
                                   **sim.lighting.light.to_meta(),
-                                  "floor": sim.world.floor.value}
+                                  "floor": sim.world.floor.value,
+                                  **({} if sim.finish is None
+                                     else sim.finish.finishes.to_meta())}
     return {
         "scenario": scenario.name,
         **({} if draw is None else {"field": draw.to_dict()}),

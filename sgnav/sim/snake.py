@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from sgnav.camera import CameraModel
 from sgnav.gait.map import GaitMap
 from sgnav.geometry import planar_pose, se3_inverse
+from sgnav.sim.box_finish import FinishShading, draw_finishes
 from sgnav.sim.collision import Footprint, collision
 from sgnav.sim.hard_camera import HardCamera, HardCameraModel, WorldMode
 from sgnav.sim.hard_robot import HardBody, HardRobotModel, draw_hard_gait, head_tilt
@@ -104,6 +105,7 @@ class SnakeSim:
             self.body = SnakeBody(gait, self.true_gait, rng_cycle)
         self.head = HeadCamera(truth, gait, T_head_cam, rng_jitter)
         self.lighting: SceneLighting | None = None
+        self.finish: FinishShading | None = None
         light_dir = None
         if world_mode is WorldMode.HARD:
             model = hard_scene or HardSceneModel()
@@ -112,6 +114,9 @@ class SnakeSim:
             hi = (float(sf.origin[FLOOR, 0] + sf.size_m[FLOOR, 0]), float(sf.origin[FLOOR, 1]))
             light = draw_scene_light(model, seed, lo, hi)
             self.lighting = SceneLighting(world.boxes, light, model)
+            self.finish = FinishShading(world.surfaces, world.boxes,
+                                        draw_finishes(model.finish, world.boxes, seed),
+                                        light.direction, model.finish)
             light_dir = light.direction
         self.renderer = Renderer(camera, world, light_dir)
         self.camera_noise = camera_noise
@@ -182,12 +187,17 @@ class SnakeSim:
                      "head_pitch_rad": round(pitch, 6)}
         T_world_cam = self.head.T_world_cam(T_world_body, tilted)
         geom = self.renderer.geometry(T_world_cam)
-        light, scene = None, None
+        light, scene, glare = None, None, None
         if self.lighting is not None:
-            light, scene = self.lighting.factor(geom.points_world.reshape(-1, 3),
-                                                geom.ground_mask.reshape(-1), T_world_body,
-                                                geom.origin_world)
-        image = self.renderer.shade(geom, T_world_cam, light)
+            points = geom.points_world.reshape(-1, 3)
+            light, scene = self.lighting.factor(points, geom.ground_mask.reshape(-1),
+                                                T_world_body, geom.origin_world)
+            if self.finish is not None:
+                albedo, glare, finish = self.finish.apply(geom.surface.reshape(-1), points,
+                                                          geom.origin_world)
+                light = light * albedo
+                scene = {**scene, **finish}
+        image = self.renderer.shade(geom, T_world_cam, light, glare)
         depth, mask = geom.depth_m, geom.ground_mask
         effects = None
         if self.hard_camera is not None:
