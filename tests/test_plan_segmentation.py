@@ -16,8 +16,10 @@ from sgnav.plan.segmentation import (
     blocks_to_mask,
     boundary_rule,
     dct_basis,
+    drop_floor_lines,
     foot_band,
     full_block_dct,
+    min_obstacle_blocks_by_row,
     tall_obstacles_only,
 )
 from tests.plan_helpers import textured_scene
@@ -98,6 +100,41 @@ def test_tall_obstacles_only_keeps_runs_high_enough_or_reaching_the_top():
     # the boundary rule then stops each column at its first tall run only
     assert boundary_rule(out).sum(axis=0).tolist() == [8, 8, 2, 6, 4]
     assert boundary_rule(g).sum(axis=0).tolist() == [1, 2, 2, 6, 0]
+
+
+def test_the_narrowest_obstacle_spans_more_blocks_nearer_the_camera():
+    # a level camera 5 cm above the floor, f = 400 px: the row whose far edge is v px
+    # below the centre sees the floor at z = 0.05 * 400 / v m
+    K = np.array([[400.0, 0.0, 320.0], [0.0, 400.0, 240.0], [0.0, 0.0, 1.0]])
+    R_body_cam = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R_body_cam, [0.0, 0.0, 0.05]
+    out = min_obstacle_blocks_by_row(K, T, 480, 40, 0.11)
+    assert out[:7].tolist() == [0] * 7  # the horizon (v = 240) and above see no floor
+    # far edges 40-200 px below the centre: the floor at 0.5-0.1 m, 11 cm there is
+    # 88-440 px
+    assert out[7:].tolist() == [2, 4, 6, 8, 11]
+
+
+def test_floor_lines_are_dropped_and_obstacles_and_poles_kept():
+    min_blocks = np.array([0, 0, 0, 1, 2, 3, 3, 4])
+    g = np.ones((8, 12), dtype=bool)
+    g[:2] = False              # the far wall above the horizon
+    g[4:8, 2] = False          # a grout line seen along it: floor above, narrow
+    g[5, 5:8] = False          # a box: three blocks where three are the narrowest
+    g[:, 9] = False            # a thin pole rising to the top: no floor above it
+    g[2:8, 11] = False         # at the image's side: may be partly out of view
+    out = drop_floor_lines(g, min_blocks)
+    assert out[4:8, 2].all()
+    assert not out[5, 5:8].any()
+    assert not out[:, 9].any()
+    assert not out[2:8, 11].any()
+    assert not out[:2].any()  # rows that see no floor are left alone
+    assert np.array_equal(out[:, [0, 1, 3, 4, 8, 10]], g[:, [0, 1, 3, 4, 8, 10]])
+    # where one block is the narrowest obstacle a one-block run is kept
+    g2 = np.ones((8, 9), dtype=bool)
+    g2[3, 3] = False
+    assert not drop_floor_lines(g2, min_blocks)[3, 3]
 
 
 def test_boundary_rule_per_column_from_the_bottom():

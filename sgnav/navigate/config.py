@@ -80,6 +80,7 @@ class NavigateConfig:
     tall_memory_frames: earlier viewpoints whose tall obstacles also block the path.
     tall_memory_band_px: of an earlier view, the rows (px) from an obstacle's foot up that count.
     min_obstacle_blocks: near-field obstacles narrower than this are dropped (0, 1: off).
+    min_obstacle_width_m: narrower non-ground runs with floor beyond are floor lines (0: off).
     command_mode: how a cycle is commanded (see CommandMode).
     shape_frames_per_cycle: joint-angle frames per cycle in SHAPE mode.
     capture_phase: gait phase (0..1) at which the robot takes the frame.
@@ -106,6 +107,7 @@ class NavigateConfig:
     tall_memory_frames: int = 2
     tall_memory_band_px: int = 80
     min_obstacle_blocks: int = 1
+    min_obstacle_width_m: float = 0.05
     command_mode: CommandMode = CommandMode.GAIT
     shape_frames_per_cycle: int = 24
     capture_phase: float = 1.0

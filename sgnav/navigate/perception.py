@@ -14,7 +14,14 @@ from sgnav.plan.controller import planar_from_T, planar_in_frame, wrap_angle
 from sgnav.plan.footprint import PoseStatus
 from sgnav.plan.map_obstacles import mark_map_obstacles, obstacle_points, supported
 from sgnav.plan.planner import PerceptionPlanner, StepResult
-from sgnav.plan.segmentation import blocks_to_mask, boundary_rule, foot_band, tall_obstacles_only
+from sgnav.plan.segmentation import (
+    blocks_to_mask,
+    boundary_rule,
+    drop_floor_lines,
+    foot_band,
+    min_obstacle_blocks_by_row,
+    tall_obstacles_only,
+)
 
 FloatArray = NDArray[np.float64]
 _SAME_VIEW_M, _SAME_VIEW_RAD = 0.005, 0.02  # closer viewpoints than this are one
@@ -65,12 +72,15 @@ class PerceptionFusion:
         # oldest first, the last one the current frame's: one place seen from a
         # standstill keeps one entry.
         self._tall_seen: list[tuple[NDArray[np.bool_], FloatArray]] = []
+        self._min_blocks_by_row: NDArray[np.int64] | None = None  # set by traversable
 
     def traversable(self, image: NDArray[np.uint8], T_world_body: FloatArray
                     ) -> NDArray[np.bool_]:
         """The image's traversable mask (H, W), seen from the estimated body pose
-        ``T_world_body`` (4,4): the planner's classifier and boundary rule, with narrow
-        near-field non-ground runs dropped (``suppress_narrow_obstacles``), then the map's
+        ``T_world_body`` (4,4): the planner's classifier and boundary rule, with floor
+        lines (``drop_floor_lines``: narrower than ``min_obstacle_width_m`` where they
+        stand, floor beyond them) and narrow near-field non-ground runs
+        (``suppress_narrow_obstacles``) dropped, then the map's
         obstacle points marked (``map_obstacles``). Keeps the cues of the stop rules:
         ``map_cue`` and ``tall_cue``, the same classification with only its tall
         obstacles (``tall_obstacles_only``)."""
@@ -78,6 +88,12 @@ class PerceptionFusion:
         assert clf is not None
         block_px = clf.features.block_px
         ground = clf.predict_blocks(image)
+        if self.config.min_obstacle_width_m > 0:
+            if self._min_blocks_by_row is None:
+                self._min_blocks_by_row = min_obstacle_blocks_by_row(
+                    self.setup.camera.K, np.asarray(self.setup.T_body_cam, dtype=float),
+                    image.shape[0], block_px, self.config.min_obstacle_width_m)
+            ground = drop_floor_lines(ground, self._min_blocks_by_row)
         if self.config.min_obstacle_blocks > 1:
             ground = suppress_narrow_obstacles(ground, self.config.min_obstacle_blocks,
                                                ground.shape[0] // 2)

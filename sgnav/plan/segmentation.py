@@ -179,6 +179,55 @@ def foot_band(traversable: BoolArray, band_px: int) -> BoolArray:
     return ~band
 
 
+def min_obstacle_blocks_by_row(K: FloatArray, T_body_cam: FloatArray, height_px: int,
+                               block_px: int, min_width_m: float) -> NDArray[np.int64]:
+    """(R,) per block row the blocks an obstacle ``min_width_m`` wide spans at least when
+    its foot stands on the floor (body z = 0) at the row's far edge, seen by a camera
+    with intrinsics ``K`` (3,3) mounted at ``T_body_cam`` (4,4); 0 for rows that do not
+    see the floor (the horizon and above)."""
+    R = height_px // block_px
+    v = np.arange(R, dtype=float) * block_px  # each row's top pixel row: its far edge
+    rays_cam = np.linalg.solve(K, np.vstack([np.full(R, K[0, 2]), v, np.ones(R)]))
+    down = (T_body_cam[:3, :3] @ rays_cam)[2]  # body z of each ray (camera z = 1)
+    height_m = float(T_body_cam[2, 3])
+    out = np.zeros(R, dtype=np.int64)
+    sees = down < -1e-9
+    depth_m = height_m / -down[sees]  # the floor point's camera z
+    out[sees] = np.floor(K[0, 0] * min_width_m / depth_m / block_px).astype(np.int64)
+    return out
+
+
+def drop_floor_lines(block_ground: BoolArray, min_blocks_by_row: NDArray[np.int64]
+                     ) -> BoolArray:
+    """Block labels (R, C) with floor lines relabelled ground: a non-ground run in row r
+    narrower than ``min_blocks_by_row[r]`` (what the narrowest obstacle spans there),
+    with ground on both sides in the row and floor seen above it in each of its
+    columns, is a line on the floor (a tile's grout seen along it, a crack, a shadow's
+    edge), not an obstacle; runs touching the image's sides and runs that rise to the
+    top without floor above them (a pole) are kept."""
+    g = np.array(block_ground, dtype=bool)
+    R, C = g.shape
+    # floor above: some ground block higher up in the same column
+    floor_above = np.zeros_like(g)
+    floor_above[1:] = np.logical_or.accumulate(g[:-1], axis=0)
+    out = g.copy()
+    for r in range(R):
+        if min_blocks_by_row[r] < 2:
+            continue
+        c = 0
+        while c < C:
+            if g[r, c]:
+                c += 1
+                continue
+            start = c
+            while c < C and not g[r, c]:
+                c += 1
+            if (start > 0 and c < C and c - start < min_blocks_by_row[r]
+                    and np.all(floor_above[r, start:c])):
+                out[r, start:c] = True
+    return out
+
+
 def tall_obstacles_only(block_ground: BoolArray, min_rows: int) -> BoolArray:
     """Block labels (R, C) with the short non-ground runs relabelled ground: per column,
     a vertical run of non-ground blocks stays only when it spans at least ``min_rows``
