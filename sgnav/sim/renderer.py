@@ -65,7 +65,9 @@ class RenderGeometry:
     def points_world(self) -> NDArray[np.float32]:
         """Hit points (H,W,3) float32 in the world (NaN where nothing)."""
         o = self.origin_world.astype(np.float32)
-        pts = np.stack([o[k] + self.rays_world[k] * self.depth_m for k in range(3)], axis=2)
+        with np.errstate(invalid="ignore"):  # 0 * inf where nothing is hit: set NaN below
+            pts = np.stack([o[k] + self.rays_world[k] * self.depth_m for k in range(3)],
+                           axis=2)
         pts[self.surface == NO_HIT] = np.nan
         return pts
 
