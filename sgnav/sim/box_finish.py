@@ -85,9 +85,8 @@ def box_of_surface(surfaces: Surfaces, boxes: Boxes) -> NDArray[np.int64]:
     n = len(surfaces.shade)
     if n != 1 + _FACES_PER_BOX * len(boxes):
         raise ValueError(f"{n} surfaces for {len(boxes)} boxes: not the world's layout")
-    out = np.full(n, -1, dtype=np.int64)
-    out[1:] = np.arange(n - 1) // _FACES_PER_BOX
-    out[FLOOR] = -1
+    out = np.full(n, -1, dtype=np.int64)  # the floor, surface FLOOR (0), stays -1
+    out[FLOOR + 1:] = np.arange(n - 1) // _FACES_PER_BOX
     return out
 
 
