@@ -18,6 +18,7 @@ from sgnav.plan.segmentation import (
     blocks_to_mask,
     boundary_rule,
     drop_floor_lines,
+    enclosed_runs,
     foot_band,
     min_obstacle_blocks_by_row,
     tall_obstacles_only,
@@ -39,18 +40,10 @@ def suppress_narrow_obstacles(block_ground: NDArray[np.bool_], min_width_blocks:
     image's side are kept (an obstacle may be partly out of view).
     """
     g = np.array(block_ground, dtype=bool)
-    R, C = g.shape
-    for r in range(max(near_rows_from, 0), R):
-        c = 0
-        while c < C:
-            if g[r, c]:
-                c += 1
-                continue
-            start = c
-            while c < C and not g[r, c]:
-                c += 1
-            if start > 0 and c < C and c - start < min_width_blocks:
-                g[r, start:c] = True
+    for r in range(max(near_rows_from, 0), g.shape[0]):
+        for start, stop in enclosed_runs(g[r]):
+            if stop - start < min_width_blocks:
+                g[r, start:stop] = True
     return g
 
 

@@ -197,6 +197,22 @@ def min_obstacle_blocks_by_row(K: FloatArray, T_body_cam: FloatArray, height_px:
     return out
 
 
+def enclosed_runs(row: BoolArray) -> list[tuple[int, int]]:
+    """(start, stop) of each non-ground run of a block row (C,) with ground on both sides
+    (a run touching the image's side may be an obstacle partly out of view)."""
+    runs, c, C = [], 0, len(row)
+    while c < C:
+        if row[c]:
+            c += 1
+            continue
+        start = c
+        while c < C and not row[c]:
+            c += 1
+        if start > 0 and c < C:
+            runs.append((start, c))
+    return runs
+
+
 def drop_floor_lines(block_ground: BoolArray, min_blocks_by_row: NDArray[np.int64]
                      ) -> BoolArray:
     """Block labels (R, C) with floor lines relabelled ground: a non-ground run in row r
@@ -206,25 +222,14 @@ def drop_floor_lines(block_ground: BoolArray, min_blocks_by_row: NDArray[np.int6
     edge), not an obstacle; runs touching the image's sides and runs that rise to the
     top without floor above them (a pole) are kept."""
     g = np.array(block_ground, dtype=bool)
-    R, C = g.shape
     # floor above: some ground block higher up in the same column
     floor_above = np.zeros_like(g)
     floor_above[1:] = np.logical_or.accumulate(g[:-1], axis=0)
     out = g.copy()
-    for r in range(R):
-        if min_blocks_by_row[r] < 2:
-            continue
-        c = 0
-        while c < C:
-            if g[r, c]:
-                c += 1
-                continue
-            start = c
-            while c < C and not g[r, c]:
-                c += 1
-            if (start > 0 and c < C and c - start < min_blocks_by_row[r]
-                    and np.all(floor_above[r, start:c])):
-                out[r, start:c] = True
+    for r in np.nonzero(np.asarray(min_blocks_by_row) >= 2)[0]:
+        for start, stop in enclosed_runs(g[r]):
+            if stop - start < min_blocks_by_row[r] and np.all(floor_above[r, start:stop]):
+                out[r, start:stop] = True
     return out
 
 
