@@ -127,10 +127,10 @@ class FinishShading:
         frame's figures) of pixels that see ``surface`` (N,) (-1: nothing) at
         ``points_world`` (N,3), the camera at ``origin_world`` (3,)."""
         s = np.asarray(surface).reshape(-1)
-        hit = s >= 0
+        # Nothing hit looks up the floor's entry: albedo 1, not glossy, as it should.
         idx = np.maximum(s, 0)
-        albedo = np.where(hit, self._albedo[idx], np.float32(1.0)).astype(np.float32)
-        gloss = hit & self._glossy[idx]
+        albedo = self._albedo[idx]
+        gloss = self._glossy[idx]
         glare = None
         glared = 0
         if np.any(gloss):
@@ -142,8 +142,7 @@ class FinishShading:
             glare = np.zeros(s.size, dtype=np.float32)
             glare[gloss] = np.float32(self.model.gloss_grey) * spec
             glared = int(np.count_nonzero(glare > _GLARE_PX_GREY))
-        dark = hit & (self._albedo[idx] < 1.0)
-        figures = {"dark_fraction": round(float(np.mean(dark)), 4),
+        figures = {"dark_fraction": round(float(np.mean(albedo < 1.0)), 4),
                    "glare_fraction": round(glared / max(s.size, 1), 4),
                    "glare_max": round(float(glare.max()) if glare is not None else 0.0, 2)}
         return albedo, glare, figures
