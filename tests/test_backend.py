@@ -443,6 +443,46 @@ def test_parallax_is_the_angle_the_observing_cameras_subtend():
     assert baseline.tolist() == [pytest.approx(0.1, abs=1e-6), 0.0]
 
 
+def test_a_lost_frames_keyframe_does_not_count_for_a_points_parallax():
+    """A frame that cannot be tracked (its 400 keypoints mostly points the map does
+    not hold) still becomes a keyframe, posed by odometry, with new landmarks; asked for
+    tracked keyframes only, a landmark's parallax and baseline come from the first and
+    last tracked keyframes that observe it (by the observations and the trajectory), so
+    one seen by the lost keyframe and one other has none."""
+    run = make_run(14, seed=3)
+    loc = Localizer(CAMERA, T_BODY_CAM, NOISE)
+    rng = np.random.default_rng(0)
+    lost_frame = 7
+    for i in range(14):
+        if i == lost_frame:
+            strength = run.strength.copy()
+            run.strength[:] = np.random.default_rng(1).random(len(strength))
+            feats = run.features(i, rng, n=400, pixel_sigma=0.3)
+            run.strength[:] = strength
+        else:
+            feats = run.features(i, rng, pixel_sigma=0.3)
+        assert loc.process(run.inputs[i], feats).tracked == (i != lost_frame)
+    (lms,) = [lm[lm >= 0] for frame, lm in loc.keyframe_landmark_ids() if frame == lost_frame]
+    assert lms.size >= 2
+    _, T_wc = loc.trajectory_cam()
+    obs = loc.observations()
+    ids = [int(lm) for lm in lms]
+    parallax, baseline = loc.observation_geometry(ids, tracked_only=True)
+    every_parallax, _ = loc.observation_geometry(ids)
+    positions = dict(zip(*loc.map(), strict=True))
+    for n, lm in enumerate(ids):
+        frames = sorted(int(f) for f in obs.frames[obs.landmark_ids == lm] if f != lost_frame)
+        if len(frames) < 2:
+            assert parallax[n] == 0.0 and baseline[n] == 0.0
+            continue
+        c0, c1 = T_wc[frames[0], :3, 3], T_wc[frames[-1], :3, 3]
+        a, b = c0 - positions[lm], c1 - positions[lm]
+        angle = np.arccos(a @ b / np.linalg.norm(a) / np.linalg.norm(b))
+        assert parallax[n] == pytest.approx(angle, rel=1e-6)
+        assert baseline[n] == pytest.approx(np.linalg.norm(c1 - c0), rel=1e-6)
+    assert np.any(parallax != every_parallax)
+
+
 def test_an_update_of_two_poses_alone_is_solved():
     """A manoeuvre frame that brings no landmark (its partner frame was snow) adds one
     pose tied to the first by known motion: the ordering groups must not ask CCOLAMD

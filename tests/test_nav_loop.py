@@ -261,7 +261,8 @@ def test_map_points_from_a_short_baseline_or_seen_alone_mark_nothing():
     """A cluster of map points 30 cm ahead, 7 cm up, marks the image above its feet when
     its first and last observing cameras are 3 cm apart; from two keyframes of one
     standstill (4 mm apart: their small pose error moves the points far) or with the
-    baseline rule's bound above 3 cm it marks nothing, whatever its parallax."""
+    baseline rule's bound above 3 cm it marks nothing, whatever its parallax. The
+    geometry is asked of tracked frames' keyframes alone, unless the config says not."""
     from dataclasses import replace
 
     from sgnav.io.gait_files import default_gait
@@ -281,8 +282,11 @@ def test_map_points_from_a_short_baseline_or_seen_alone_mark_nothing():
         def local_map(self):
             return (np.arange(len(cluster)), cluster, np.full(len(cluster), 3))
 
-        def observation_geometry(self, ids):
+        def observation_geometry(self, ids, tracked_only=False):
+            asked_tracked_only.append(tracked_only)
             return np.full(len(ids), 0.1), np.full(len(ids), self.baseline)
+
+    asked_tracked_only: list[bool] = []
 
     def marked(baseline_m, config=None):
         fusion = PerceptionFusion(None, Localizer(baseline_m), setup,
@@ -296,6 +300,11 @@ def test_map_points_from_a_short_baseline_or_seen_alone_mark_nothing():
     assert marked(0.03, replace(NavigateConfig(), map_obstacles=wider)) == 0
     off = MapObstacleConfig(min_baseline_m=0.0)
     assert marked(0.004, replace(NavigateConfig(), map_obstacles=off)) == marked(0.03)
+    # only tracked frames' keyframes count, unless told otherwise
+    assert asked_tracked_only and all(asked_tracked_only)
+    every = MapObstacleConfig(tracked_keyframes_only=False)
+    marked(0.03, replace(NavigateConfig(), map_obstacles=every))
+    assert asked_tracked_only[-1] is False
 
 
 DEAD_END = """

@@ -22,7 +22,7 @@ batch solve (``batch_solve``).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 
 import gtsam
@@ -319,16 +319,17 @@ class Smoother:
         return np.array([len(self._registry.active_projections(i)) for i in ids],
                         dtype=np.int64)
 
-    def observation_geometry(self, ids: list[int]) -> tuple[FloatArray, FloatArray]:
-        """Per landmark, from the first and the last keyframe that observe it (active
-        projection factors; 0 and 0 if fewer than two): the angle (N,) rad their camera
-        centres subtend at it (how well its depth is determined), and their distance
-        (N,) m, the baseline. Unlike the angle, the baseline does not depend on where
-        the landmark was put: a short one's small pose error moves the point far."""
+    def observation_geometry(self, ids: list[int], skip_kfs: Collection[int] = ()
+                             ) -> tuple[FloatArray, FloatArray]:
+        """Per landmark, from the first and the last keyframe not in ``skip_kfs`` that
+        observe it (0 and 0 if fewer than two): the angle (N,) rad their camera centres
+        subtend at it (how well its depth is determined), and their distance (N,) m, the
+        baseline, which unlike the angle does not depend on where the point was put."""
         parallax, baseline = np.zeros(len(ids)), np.zeros(len(ids))
         t_bc = self.T_body_cam[:, 3]
         for n, lm in enumerate(ids):
-            kfs = [f.kf for f in self._registry.active_projections(lm)]
+            kfs = [f.kf for f in self._registry.active_projections(lm)
+                   if f.kf not in skip_kfs]
             p = self._estimate.landmark_position(lm)
             if len(kfs) < 2 or p is None:
                 continue

@@ -192,10 +192,14 @@ class Localizer:
         return (ids, self._smoother.landmark_positions(ids),
                 self._smoother.observation_counts(ids.tolist()))
 
-    def observation_geometry(self, ids: list[int]) -> tuple[FloatArray, FloatArray]:
+    def observation_geometry(self, ids: list[int], tracked_only: bool = False
+                             ) -> tuple[FloatArray, FloatArray]:
         """(parallax (N,) rad, baseline (N,) m) of each landmark's first and last
-        observing cameras (``Smoother.observation_geometry``)."""
-        return self._smoother.observation_geometry(ids)
+        observing cameras (``Smoother.observation_geometry``); with ``tracked_only``,
+        of the keyframes of tracked frames alone (a lost frame's is posed by odometry)."""
+        skip = ({kf for kf, rec in self._mapper.keyframes.items() if not rec.tracked}
+                if tracked_only else set())
+        return self._smoother.observation_geometry(ids, skip)
 
     def keyframe_landmark_ids(self) -> list[tuple[int, NDArray[np.int64]]]:
         """Per keyframe in order: its frame's index and each of its keypoints' landmark

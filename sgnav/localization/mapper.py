@@ -99,16 +99,17 @@ class Mapper:
 
     def make_keyframe(self, frame: int, feats: Features, T_est: FloatArray,
                       inlier_kp: NDArray[np.int64], inlier_lm: NDArray[np.int64],
-                      allow_unlinked: bool = False) -> int:
+                      allow_unlinked: bool = False, tracked: bool = True) -> int:
         """A nominal keyframe of ``frame`` at ``T_est``: tied to the last keyframe by the
         odometry since then, observing ``inlier_lm`` at keypoints ``inlier_kp``, with new
-        landmarks against the previous keyframes; then culling. Raises
-        LocalizationError for a keyframe with neither landmarks nor odometry (unless
-        ``allow_unlinked``)."""
+        landmarks against the previous keyframes; then culling. ``tracked``: False for a
+        lost frame's (``T_est`` is odometry's guess). Raises LocalizationError for a
+        keyframe with neither landmarks nor odometry (unless ``allow_unlinked``)."""
         cfg, sm, noise = self._config, self._smoother, self._rig.noise
         prev = self.last_kf
         assert prev is not None
         kf = self.new_keyframe(frame, feats, T_est, False)
+        self.keyframes[kf].tracked = tracked
         self.kf_of_frame[frame] = kf
         odo = cfg.odometry
         if odo.use_factors:

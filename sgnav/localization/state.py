@@ -46,13 +46,15 @@ class Rig:
 @dataclass
 class Keyframe:
     """A keyframe: its id, its frame's index, its keypoints and each keypoint's landmark
-    id (-1: none), and whether it belongs to the initial head manoeuvre."""
+    id (-1: none), whether it belongs to the initial head manoeuvre, and whether its
+    frame was tracked (False: a lost frame's keyframe, posed by odometry alone)."""
 
     kf: int
     frame: int
     features: Features
     lm_of_kp: NDArray[np.int64]
     is_init: bool
+    tracked: bool = True
 
 
 class FrameRef(NamedTuple):

@@ -187,7 +187,7 @@ class Tracker:
         kf_id = None
         if self._config.odometry.use_factors and len(feats):
             empty = np.zeros(0, np.int64)
-            kf_id = mapper.make_keyframe(inp.index, feats, T_pred, empty, empty)
+            kf_id = mapper.make_keyframe(inp.index, feats, T_pred, empty, empty, tracked=False)
             update_ms = self._smoother.update().update_ms
             st.last_body = self._smoother.pose(kf_id)
             st.frame_refs.append(FrameRef(inp.index, inp.t, kf_id, np.eye(4)))

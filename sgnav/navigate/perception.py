@@ -130,7 +130,7 @@ class PerceptionFusion:
         if (cfg.min_parallax_rad > 0 or cfg.min_baseline_m > 0) and np.any(sel):
             cand = np.nonzero(sel)[0]
             parallax, baseline = self.localizer.observation_geometry(
-                [int(ids[i]) for i in cand])
+                [int(ids[i]) for i in cand], tracked_only=cfg.tracked_keyframes_only)
             sel[cand[(parallax < cfg.min_parallax_rad) | (baseline < cfg.min_baseline_m)]] = False
         if cfg.min_neighbours > 0 and np.any(sel):
             cand = np.nonzero(sel)[0]

@@ -54,6 +54,10 @@ class MapObstacleConfig:
     caller applies it, see ``Smoother.observation_geometry``): two keyframes of one standstill,
     4 mm apart, put far points 3-17 cm ahead with a parallax that passed at the misplaced
     point (hard field seed 65); a few mm of relative pose error is a small part of 1.5 cm.
+    tracked_keyframes_only: only the keyframes of tracked frames count for the parallax
+    and the baseline (the caller applies it): a lost frame's keyframe is posed by
+    odometry alone, its roll and pitch off by the head's (3 deg on hard field seed 65),
+    and box corners 0.6-1 m ahead that it triangulated came out 7-15 cm ahead of the head.
     min_neighbours: other obstacle points a point needs within ``neighbour_radius_m`` to
     count (the caller applies it last, see ``supported``): a solid thing shows several
     corners, a mismatched point stands alone (hard field seed 41: one point 26 cm from
@@ -67,6 +71,7 @@ class MapObstacleConfig:
     min_depth_m: float = 0.02
     min_parallax_rad: float = 0.0175
     min_baseline_m: float = 0.015
+    tracked_keyframes_only: bool = True
     min_neighbours: int = 1
     neighbour_radius_m: float = 0.03
 
