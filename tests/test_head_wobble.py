@@ -4,6 +4,7 @@ tracker's measured tilt spread, and the motion prior's slip allowance."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -142,6 +143,14 @@ def test_a_wobbling_head_widens_the_gates_tilt_limit():
     cfg = PriorConfig()
     assert not consistent_with_prediction(T_pred, T_meas, cov, cfg)
     assert consistent_with_prediction(T_pred, T_meas, cov, cfg, sigma_tilt_rad=0.03)
+    # The limit is tilt_gate_sigmas (5) measured sigmas: 4.8 of them pass, 5.2 do not,
+    # and at the 3.72 of a known sigma the 4.8 would not.
+    sigma = 0.07 / 4.8
+    assert consistent_with_prediction(T_pred, T_meas, cov, cfg, sigma_tilt_rad=sigma)
+    assert not consistent_with_prediction(T_pred, T_meas, cov, cfg,
+                                          sigma_tilt_rad=0.07 / 5.2)
+    strict = dataclasses.replace(cfg, tilt_gate_sigmas=3.72)
+    assert not consistent_with_prediction(T_pred, T_meas, cov, strict, sigma_tilt_rad=sigma)
 
 
 def test_a_slip_falls_short_of_the_prediction_within_its_allowance():

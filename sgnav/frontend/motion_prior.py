@@ -27,6 +27,12 @@ class PriorConfig:
     gate_floor_xy_m: float = 0.004  # the gate never gets tighter than these
     gate_floor_yaw_rad: float = np.deg2rad(1.0)
     max_out_of_plane_rad: float = np.deg2rad(3.0)
+    # a measured tilt spread sigma widens the tilt limit to this many sigmas: 5, not the
+    # 3.72 of p = 0.001, as sigma comes from the median of the last 20 tracked frames,
+    # noisy and short of the truth (hard seed 176: 0.020-0.027 rad against the head's
+    # true 0.030; its 4 lost frames, 59-93 inliers and the planar motion within the gate,
+    # tilted 3.9-4.6 of those sigmas)
+    tilt_gate_sigmas: float = 5.0
     max_out_of_plane_m: float = 0.01
     # forward progress may fall short of the prediction by this fraction of the predicted
     # step (a gait that slips loses progress; it never gains it); 0: no allowance
@@ -82,9 +88,9 @@ def consistent_with_prediction(T_pred: FloatArray, T_meas: FloatArray,
                                check_plane: bool = True, sigma_tilt_rad: float = 0.0,
                                step_m: float = 0.0) -> bool:
     """True when the refined body pose lies within the prediction's gate; its tilt limit
-    ``max_out_of_plane_rad``, or 3.72 ``sigma_tilt_rad`` (p = 0.001 of a Rayleigh
-    distribution) when wider; a forward shortfall within the slip allowance of the
-    predicted forward step ``step_m`` is not counted against it."""
+    ``max_out_of_plane_rad``, or ``tilt_gate_sigmas`` times ``sigma_tilt_rad`` when
+    wider; a forward shortfall within the slip allowance of the predicted forward step
+    ``step_m`` is not counted against it."""
     d, tilt, dz = planar_delta(T_pred, T_meas)
     d[0] += slip_shortfall(T_pred, T_meas, step_m, config)
     cov = cov_xy_yaw + np.diag([config.gate_floor_xy_m**2, config.gate_floor_xy_m**2,
@@ -92,7 +98,7 @@ def consistent_with_prediction(T_pred: FloatArray, T_meas: FloatArray,
     m2 = float(d @ np.linalg.solve(cov, d))
     if m2 > config.gate_chi2:
         return False
-    max_tilt = max(config.max_out_of_plane_rad, 3.72 * sigma_tilt_rad)
+    max_tilt = max(config.max_out_of_plane_rad, config.tilt_gate_sigmas * sigma_tilt_rad)
     if check_plane and (tilt > max_tilt or dz > config.max_out_of_plane_m):
         return False
     return True
