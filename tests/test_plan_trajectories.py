@@ -191,3 +191,34 @@ def test_goal_tolerance_lets_the_side_seen_free_further_win(gait):
     status[3, S - 1] = PoseStatus.BLOCKED  # equal free length: nearest again
     assert select(c, status, goal, enough_free_steps=enough,
                   goal_tolerance_rad=np.deg2rad(5)).chosen == 1
+
+
+def test_free_tolerance_lets_the_goal_decide_between_nearly_equal_lengths(gait):
+    # Hard seed 202's first plan: every candidate ends 17-22 steps out (the mask's far
+    # block row), the hard right turn 2 steps further than the left one beside the goal.
+    cfg = TrajectoryConfig(n_trajectories=5, horizon_cycles=12, steps_per_cycle=4)
+    c = sample_candidates(gait, cfg)
+    S = c.poses.shape[1] - 1
+    status = np.zeros((5, S + 1), dtype=np.int8)
+    clear = np.zeros_like(status)
+    for k, (f, cl) in enumerate(zip([22, 21, 17, 20, 20], [17, 16, 14, 17, 17], strict=True)):
+        status[k, f + 1:] = PoseStatus.BLOCKED
+        clear[k, cl + 1:] = PoseStatus.BLOCKED
+    goal = c.heading_ref_rad  # the goal straight ahead
+    kw = dict(enough_free_steps=36, clear_status=clear, goal_tolerance_rad=np.deg2rad(10))
+    assert select(c, status, goal, **kw).chosen == 0  # 2 steps decide: the hard turn
+    sel = select(c, status, goal, free_tolerance_steps=4, **kw)
+    # 0, 3 and 4 keep the clearance longest (17); their free lengths 22, 20, 20 are
+    # within 4 steps of each other, and 3 points nearest the goal.
+    assert sel.chosen == 3
+    assert sel.free_steps.tolist() == [22, 21, 17, 20, 20]
+    assert select(c, status, goal, free_tolerance_steps=1, **kw).chosen == 0
+    # The clearance is compared exactly: with one step less of it 3 is out, and of 0
+    # and 4 (both 60 deg off the goal) the one free further wins.
+    clear[3, 17] = PoseStatus.BLOCKED
+    assert select(c, status, goal, free_tolerance_steps=4, **kw).chosen == 0
+    # Beyond the tolerance the free length decides: 3 free for 17 steps, 5 short of 22.
+    clear[3, 17] = PoseStatus.FREE
+    status[3, 18:] = PoseStatus.BLOCKED
+    assert select(c, status, goal, free_tolerance_steps=4, **kw).free_steps[3] == 17
+    assert select(c, status, goal, free_tolerance_steps=4, **kw).chosen == 0

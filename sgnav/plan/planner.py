@@ -74,7 +74,10 @@ class PlannerConfig:
     gaps it could just pass and drove into pockets behind them. goal_tolerance_rad:
     candidates pointing within this of the goal-nearest one count as equally near; the
     one seen free further wins (the two candidates either side of a goal straight ahead
-    differ only by the robot's heading noise)."""
+    differ only by the robot's heading noise). free_tolerance_m: with a goal, seen-free
+    lengths this much short of the best count as the best (``select``'s
+    free_tolerance_steps): the mask does not resolve less, and such differences sent the
+    robot into hard turns away from the goal."""
 
     trajectories: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     footprint: FootprintConfig = field(default_factory=lambda: FootprintConfig(margin_m=0.01))
@@ -84,6 +87,7 @@ class PlannerConfig:
     goal_free_fraction: float = 0.75
     clearance_m: float = 0.04
     goal_tolerance_rad: float = float(np.deg2rad(10.0))
+    free_tolerance_m: float = 0.05
 
 
 def _r(a: Any, nd: int = 5) -> Any:
@@ -245,6 +249,11 @@ class PerceptionPlanner:
         return StepResult(control.kappa_per_m, seg, traversable, new_plan, control,
                           path_status)
 
+    def _free_tolerance_steps(self, cands: Candidates) -> int:
+        """``free_tolerance_m`` in candidate steps (the arc length of one step)."""
+        step_m = float(cands.arc_length_m[1]) if len(cands.arc_length_m) > 1 else 0.0
+        return int(round(self.config.free_tolerance_m / step_m)) if step_m > 0 else 0
+
     def _remaining_m(self, near: int) -> float:
         """Path length (m) from waypoint ``near`` to the path's end."""
         assert self._plan is not None
@@ -273,7 +282,8 @@ class PerceptionPlanner:
             sel = select(cands, status, wrap_angle(cands.heading_ref_rad - goal_rel),
                          enough_free_steps=int(np.ceil(self.config.goal_free_fraction * S)),
                          clear_status=clear,
-                         goal_tolerance_rad=self.config.goal_tolerance_rad)
+                         goal_tolerance_rad=self.config.goal_tolerance_rad,
+                         free_tolerance_steps=self._free_tolerance_steps(cands))
         world = compose(pose, cands.poses)
         k = sel.chosen
         last = max(int(sel.free_steps[k]), 1)

@@ -161,7 +161,8 @@ def select(candidates: Candidates, status: NDArray[np.int8],
            goal_offset_rad: FloatArray | None = None,
            enough_free_steps: int | None = None,
            clear_status: NDArray[np.int8] | None = None,
-           goal_tolerance_rad: float = 0.0) -> Selection:
+           goal_tolerance_rad: float = 0.0,
+           free_tolerance_steps: int = 0) -> Selection:
     """Check each trajectory up to its first non-free pose and choose one.
 
     Without a goal: the longest free one, ties (equal free steps) going to the least
@@ -171,8 +172,15 @@ def select(candidates: Candidates, status: NDArray[np.int8],
     the one pointing nearest to the goal wins; when none is, the longest free ones
     compete the same way. Candidates pointing within ``goal_tolerance_rad`` of the
     nearest one count as equally near (one each side of the goal, say) and the one
-    seen free further wins among them. Without a goal, ``enough_free_steps`` is
-    ignored.
+    seen free further wins among them. Without a goal, ``enough_free_steps`` and
+    ``free_tolerance_steps`` are ignored.
+
+    ``free_tolerance_steps``: with a goal, among the candidates keeping the clearance
+    longest (capped as above), free lengths (capped) this many steps short of the
+    longest count as the longest. A few steps are below what the mask resolves (its
+    40 px blocks span centimetres of floor), and without the tolerance they alone
+    decided between a hard turn and the turn towards the goal. The clearance kept is
+    compared exactly: it is the preference for passing wide, not a length seen.
 
     ``clear_status`` (n, S+1): the same poses checked with a wider footprint (the
     preferred clearance); only its blocked poses count (its footprint leaves the image
@@ -206,8 +214,9 @@ def select(candidates: Candidates, status: NDArray[np.int8],
             raise PlanError(f"goal_offset_rad must have shape {first.shape}")
         enough = S if enough_free_steps is None else min(int(enough_free_steps), S)
         # Free steps beyond "enough" do not count: the goal decides among those.
-        tier = np.minimum(clear, enough) * (S + 1) + np.minimum(first, enough)
-        best = tier == tier.max()
+        clear_cap, first_cap = np.minimum(clear, enough), np.minimum(first, enough)
+        best = clear_cap == clear_cap.max()
+        best &= first_cap >= first_cap[best].max() - max(int(free_tolerance_steps), 0)
         near = best & (goal <= goal[best].min() + goal_tolerance_rad)
         keys = [index, candidates.curvature_cost, goal, -first, -clear, ~near]
     order = np.lexsort(tuple(keys))
