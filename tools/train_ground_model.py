@@ -1,8 +1,10 @@
 """Train the shipped ground model (calib/ground_model.npz) on simulator runs and score it
 on held-out runs (seeds disjoint from the training seeds). See calib/README.md.
 
-Run: python tools/train_ground_model.py [--scenarios paper field] [--out calib/ground_model.npz]
-Prints JSON: the training runs, the model size and the held-out scores per scenario.
+Run: python tools/train_ground_model.py [--scenarios paper field] [--worlds clean hard]
+[--out calib/ground_model.npz]
+Prints JSON: the training runs, the model size and the held-out scores per scenario and
+world.
 """
 
 from __future__ import annotations
@@ -22,14 +24,15 @@ EVAL_SEEDS = (200, 201)
 CALIB = Path(__file__).resolve().parent.parent / "calib"
 
 
-def ensure_run(runs_dir: Path, scenario: str, seed: int) -> Path:
-    """The run log of ``scenario`` at ``seed`` under ``runs_dir``, simulated if missing."""
+def ensure_run(runs_dir: Path, scenario: str, seed: int, world: str = "clean") -> Path:
+    """The run log of ``scenario`` at ``seed`` in ``world`` (clean, hard) under
+    ``runs_dir``, simulated if missing."""
     from sgnav.sim.run import run_scripted
     from sgnav.sim.scenario import load_scenario
 
-    out = runs_dir / f"{scenario}_{seed}"
+    out = runs_dir / (f"{scenario}_{seed}" if world == "clean" else f"{scenario}_{world}_{seed}")
     if not (out / "events.jsonl").is_file():
-        run_scripted(load_scenario(scenario), out, seed=seed, overwrite=True)
+        run_scripted(load_scenario(scenario), out, seed=seed, overwrite=True, world=world)
     return out
 
 
@@ -44,6 +47,9 @@ def train(runs: list[Path], every: int, features: FeatureConfig, svm: SvmConfig)
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--scenarios", nargs="+", default=["paper", "field"])
+    # the shipped model is the clean world's; with hard as well it lost navigation runs
+    # (docs/experiments/2026-12-navigation-measurements.md)
+    ap.add_argument("--worlds", nargs="+", default=["clean"], choices=["clean", "hard"])
     ap.add_argument("--train-seeds", nargs="+", type=int, default=list(TRAIN_SEEDS))
     ap.add_argument("--eval-seeds", nargs="+", type=int, default=list(EVAL_SEEDS))
     ap.add_argument("--runs-dir", type=Path, default=Path("out/ground_training"))
@@ -53,14 +59,15 @@ def main() -> None:
     if set(args.train_seeds) & set(args.eval_seeds):
         raise SystemExit("training and evaluation seeds must be disjoint")
 
-    train_runs = [ensure_run(args.runs_dir, s, seed)
+    train_runs = [ensure_run(args.runs_dir, s, seed, w) for w in args.worlds
                   for s in args.scenarios for seed in args.train_seeds]
     model = train(train_runs, args.every, FeatureConfig(), SvmConfig())
     held_out: dict[str, dict[str, float | int]] = {}
-    for s in args.scenarios:
-        runs = [ensure_run(args.runs_dir, s, seed) for seed in args.eval_seeds]
-        pairs = (p for run in runs for p in run_pairs(run))
-        held_out[s] = score(model, pairs).report()
+    for w in args.worlds:
+        for s in args.scenarios:
+            runs = [ensure_run(args.runs_dir, s, seed, w) for seed in args.eval_seeds]
+            pairs = (p for run in runs for p in run_pairs(run))
+            held_out[s if w == "clean" else f"{s} ({w})"] = score(model, pairs).report()
     model.info["eval_seeds"] = list(args.eval_seeds)
     model.info["held_out"] = held_out
     save_model(args.out, model)
