@@ -27,11 +27,9 @@ class PriorConfig:
     gate_floor_xy_m: float = 0.004  # the gate never gets tighter than these
     gate_floor_yaw_rad: float = np.deg2rad(1.0)
     max_out_of_plane_rad: float = np.deg2rad(3.0)
-    # a measured tilt spread sigma widens the tilt limit to this many sigmas: 5, not the
-    # 3.72 of p = 0.001, as sigma comes from the median of the last 20 tracked frames,
-    # noisy and short of the truth (hard seed 176: 0.020-0.027 rad against the head's
-    # true 0.030; its 4 lost frames, 59-93 inliers and the planar motion within the gate,
-    # tilted 3.9-4.6 of those sigmas)
+    # a measured tilt sigma widens the tilt limit to this many of it: 5, not the 3.72 of
+    # p = 0.001, as the sigma (a median of recent frames) is noisy and short of the truth
+    # (docs/experiments/2026-12-navigation-measurements.md, "Frames lost to the tilt gate")
     tilt_gate_sigmas: float = 5.0
     max_out_of_plane_m: float = 0.01
     # forward progress may fall short of the prediction by this fraction of the predicted

@@ -74,10 +74,11 @@ class PlannerConfig:
     gaps it could just pass and drove into pockets behind them. goal_tolerance_rad:
     candidates pointing within this of the goal-nearest one count as equally near; the
     one seen free further wins (the two candidates either side of a goal straight ahead
-    differ only by the robot's heading noise). free_tolerance_m: with a goal, seen-free
-    lengths this much short of the best count as the best (``select``'s
-    free_tolerance_steps): the mask does not resolve less, and such differences sent the
-    robot into hard turns away from the goal."""
+    differ only by the robot's heading noise). free_tolerance_m: with a goal, among the
+    candidates keeping the clearance longest, free lengths this much short of the
+    longest count as the longest (``select``'s free_tolerance_steps): the mask does not
+    resolve less, and such differences sent the robot into hard turns away from the
+    goal."""
 
     trajectories: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     footprint: FootprintConfig = field(default_factory=lambda: FootprintConfig(margin_m=0.01))
